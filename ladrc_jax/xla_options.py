@@ -8,8 +8,13 @@ this module first.
    below a threshold, compiles the whole loop into one function. The default threshold
    (1 KiB) excludes every rollout, so it is raised.
 2. On CPUs with AVX-512, vectorise 16 float32 lanes at a time instead of 8 (vmapped rollouts).
+3. ``--xla_cpu_enable_concurrency_optimized_scheduler=false``: with the concurrency-optimised
+   scheduler, vmapped graphs of the loop-margin analysis (``ladrc_jax.margins``: many small
+   independent searches side by side) were seen to deadlock at run time (compilation done,
+   0 % CPU, never returning) in about 3 of 4 runs on a 2-core machine; with it off, none did
+   in 10. Rollouts, which run as one compiled loop, are not affected.
 
-Options already present in ``XLA_FLAGS`` are kept; ``LADRC_JAX_XLA_DEFAULTS=0`` disables both.
+Options already present in ``XLA_FLAGS`` are kept; ``LADRC_JAX_XLA_DEFAULTS=0`` disables all.
 Imported after the backend exists, it changes nothing and warns.
 """
 
@@ -22,6 +27,7 @@ import warnings
 XLA_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 XLA_LOOP_THRESHOLD = 1 << 40
 XLA_VECTOR_FLAG = "--xla_cpu_prefer_vector_width=512"
+XLA_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
 
 
 def _has_avx512() -> bool:
@@ -33,8 +39,8 @@ def _has_avx512() -> bool:
 
 
 def with_options(flags: str, avx512: bool) -> str:
-    """``flags`` (an ``XLA_FLAGS`` value) with the loop threshold and, when ``avx512``, the
-    vector width added; options already there are kept as they are."""
+    """``flags`` (an ``XLA_FLAGS`` value) with the loop threshold, the scheduler option and,
+    when ``avx512``, the vector width added; options already there are kept as they are."""
     if XLA_LOOP_OPTION not in flags:
         option = f"{XLA_LOOP_OPTION}={XLA_LOOP_THRESHOLD}"
         existing = re.search(r"--xla_backend_extra_options=(\S*)", flags)
@@ -45,6 +51,8 @@ def with_options(flags: str, avx512: bool) -> str:
             flags = f"{flags} --xla_backend_extra_options={option}"
     if avx512 and "xla_cpu_prefer_vector_width" not in flags:
         flags = f"{flags} {XLA_VECTOR_FLAG}"
+    if "xla_cpu_enable_concurrency_optimized_scheduler" not in flags:
+        flags = f"{flags} {XLA_SCHEDULER_FLAG}"
     return flags.strip()
 
 

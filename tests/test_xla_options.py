@@ -10,16 +10,19 @@ LOOP = f"{xo.XLA_LOOP_OPTION}={xo.XLA_LOOP_THRESHOLD}"
 
 
 def test_options_are_added_to_empty_flags():
-    assert xo.with_options("", avx512=False) == f"--xla_backend_extra_options={LOOP}"
-    assert xo.with_options("", avx512=True).endswith(xo.XLA_VECTOR_FLAG)
+    assert xo.with_options("", avx512=False) == (f"--xla_backend_extra_options={LOOP}"
+                                                 f" {xo.XLA_SCHEDULER_FLAG}")
+    assert xo.XLA_VECTOR_FLAG in xo.with_options("", avx512=True).split()
 
 
 def test_user_options_are_kept_and_merged():
     flags = "--xla_force_host_platform_device_count=2 --xla_backend_extra_options=a=1"
     out = xo.with_options(flags, avx512=False)
-    assert out == f"--xla_force_host_platform_device_count=2 --xla_backend_extra_options=a=1,{LOOP}"
+    assert out == ("--xla_force_host_platform_device_count=2"
+                   f" --xla_backend_extra_options=a=1,{LOOP} {xo.XLA_SCHEDULER_FLAG}")
     assert xo.with_options(out, avx512=False) == out  # idempotent
-    mine = f"--xla_backend_extra_options={xo.XLA_LOOP_OPTION}=5 --xla_cpu_prefer_vector_width=256"
+    mine = (f"--xla_backend_extra_options={xo.XLA_LOOP_OPTION}=5 --xla_cpu_prefer_vector_width=256"
+            " --xla_cpu_enable_concurrency_optimized_scheduler=true")
     assert xo.with_options(mine, avx512=True) == mine  # the user's values win
 
 

@@ -1,0 +1,615 @@
+"""Frequency-domain analysis of each joint's discrete loop: margins, sensitivity, noise gain.
+
+The loop of one joint is the linearisation ``ladrc_jax.theory.linear_closed_loop`` uses: the
+plant y'' = b u (b = (M(q)^-1)_jj at the operating point) sampled with a zero-order hold at
+T, and the controller of ``ladrc_jax.controllers`` with the reference set to zero, which is a
+linear discrete system from the measured angle y to the torque u:
+
+- LADRC, ``eso="zoh"`` / ``"euler"`` (current observers): with x_k = z_{k-1},
+  z_k = (Phi + Gamma_u K) x_k + Gamma_y y_k and u_k = K z_k, so
+  A_c = Phi + Gamma_u K, B_c = Gamma_y, C_c = K A_c, D_c = K Gamma_y;
+- LADRC, ``eso="euler_delayed"``: x_k = z_k, u_k = K z_k, z_{k+1} = A_c z_k + Gamma_y y_k
+  (C_c = K, D_c = 0);
+- PID (derivative on measurement, filter ``tf``, backward Euler, the integrator without the
+  anti-windup clamp): state (integral, previous y, filtered derivative);
+
+where K = -(wc^2, 2 wc, 1) / b0 and the observer sees the controller's own torque (the
+observer's u is the commanded torque: an actuator gain error is a change of b).
+
+The loop is broken at the plant input: L(z) = -C(z) P(z), u = C(z) y. Then
+
+    S = 1 / (1 + L),  T = L / (1 + L),  noise -> torque  N = C / (1 + L)
+
+(N maps sensor noise on y to u, in N m per rad). The margins, for the loop in negative
+feedback:
+
+- gain margins: at each phase crossover (L real and negative) the factor k = 1 / |L| that
+  puts L at -1; the upper margin is the smallest k > 1 (dB > 0: how much more loop gain,
+  i.e. true b above its value, is tolerated), the lower margin the largest k < 1 (dB < 0:
+  how much less: LADRC loops are conditionally stable, and a b far below b0 is what
+  threatens them); +inf / -inf dB when there is no such crossover;
+- phase margin: 180 deg + arg L at each gain crossover (|L| = 1), wrapped to (-180, 180],
+  the smallest over all crossovers; delay margin pm / w_gc (s, and in samples of T), the
+  smallest over all crossovers (a pure delay e^{-j w d} in the loop);
+- peak sensitivity Ms = max_w |S| = 1 / min_w |1 + L| (the distance of L from -1);
+- noise gain: the RMS torque per unit RMS of white sensor noise on y (N m per rad), the H2
+  norm sqrt(D^2 + C W C^T) of the closed loop from noise to u, with W the solution of the
+  discrete Lyapunov equation W = A W A^T + B B^T.
+
+Numerics. Transfer functions are polynomials in the shifted variable w = z - 1 (the delta
+operator), evaluated at w = e^{j w T} - 1 = -2 sin^2(w T / 2) + j sin(w T); for fast sampling
+the poles cluster at z = 1, where polynomials in z lose every digit and polynomials in w keep
+them. Crossovers are bracketed on a log-spaced grid of ``n_grid`` frequencies over
+``decades`` decades below the Nyquist frequency pi / T, then refined by bisection in log w;
+the minimum of |1 + L| by golden-section search around the grid minimum. Every function is
+pure ``jnp``: ``jit`` and ``vmap`` go through the gains, b and dt; gradients follow the
+refined crossovers by one implicit-function (Newton) correction, so d(pm)/d(gains) is the
+derivative of the true crossover, not of the grid point. Only a bounded number (``MAX_CROSS``)
+of crossovers of each kind is kept.
+
+``envelope`` samples the operating envelope (theta2 along the planned reference x a payload
+range); ``envelope_margins`` / ``worst_case`` give the margins at every point and the worst
+per joint; ``coupled_margins`` the loop-at-a-time margins of the coupled 2x2 loop.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ladrc_jax.observer import ESO_METHODS, discrete_eso
+from ladrc_jax.params import LADRCGains, PIDGains
+
+PLANTS = ("exact", "euler", "semi_implicit")
+N_GRID = 512
+DECADES = 5.0
+MAX_CROSS = 4
+_BISECT = 24  # halvings of a grid interval (ratio 1.023 at the defaults)
+_GOLDEN = 30
+
+
+class SISO(NamedTuple):
+    """Discrete single-input single-output state space x+ = A x + B u, y = C x + D u.
+
+    Attributes
+    ----------
+    A : (n, n).  B : (n,).  C : (n,).  D : ().
+    """
+
+    A: Any
+    B: Any
+    C: Any
+    D: Any
+
+
+class Loop(NamedTuple):
+    """One joint's loop as transfer-function polynomials in w = z - 1 (highest power first).
+
+    Attributes
+    ----------
+    num_c, den_c : (4,) controller C(z) from y to u.
+    num_p, den_p : (3,) plant P(z) from u to y.
+    dt : () sample period (s).
+    """
+
+    num_c: Any
+    den_c: Any
+    num_p: Any
+    den_p: Any
+    dt: Any
+
+
+class Margins(NamedTuple):
+    """Stability margins of one loop (or arrays of them under ``vmap``).
+
+    Attributes
+    ----------
+    stable : bool, closed-loop spectral radius < 1.
+    radius : closed-loop spectral radius.
+    gain_margin_up_db : upper gain margin (dB, >= 0; inf when there is none).
+    gain_margin_down_db : lower gain margin (dB, <= 0; -inf when there is none).
+    phase_margin_deg : smallest phase margin over the gain crossovers (deg; inf if none).
+    delay_margin_s : smallest pm / w_gc over the gain crossovers (s; inf if none).
+    delay_margin_samples : delay margin in samples of T.
+    ms : peak sensitivity max |S|.
+    crossover_rad_s : gain-crossover frequency of the smallest phase margin (rad/s).
+    ms_rad_s : frequency of the peak sensitivity (rad/s).
+    noise_to_torque : RMS torque per RMS of white sensor noise (N m per rad).
+    """
+
+    stable: Any
+    radius: Any
+    gain_margin_up_db: Any
+    gain_margin_down_db: Any
+    phase_margin_deg: Any
+    delay_margin_s: Any
+    delay_margin_samples: Any
+    ms: Any
+    crossover_rad_s: Any
+    ms_rad_s: Any
+    noise_to_torque: Any
+
+
+# ------------------------------------------------------------------------------------------
+# state spaces
+
+
+def _f(*xs):
+    dtype = jnp.result_type(*[jnp.asarray(x) for x in xs], float)
+    return [jnp.asarray(x, dtype) for x in xs]
+
+
+def plant_ss(b, dt, plant: str = "exact") -> SISO:
+    """The sampled double integrator y'' = b u, state (q, qd).
+
+    ``plant="exact"`` is the zero-order hold (RK4 is exact on it), ``"euler"`` the explicit
+    and ``"semi_implicit"`` the semi-implicit Euler step, as ``simulate``'s integrators.
+    """
+    if plant not in PLANTS:
+        raise ValueError(f"plant={plant!r} is not allowed; choose one of {PLANTS}")
+    b, T = _f(b, dt)
+    one, zero = jnp.ones_like(b), jnp.zeros_like(b)
+    A = jnp.stack([jnp.stack([one, T + zero]), jnp.stack([zero, one])])
+    Bq = {"exact": T * T / 2, "euler": 0.0 * T, "semi_implicit": T * T}[plant]
+    B = jnp.stack([Bq * b, T * b])
+    return SISO(A, B, jnp.stack([one, zero]), zero)
+
+
+def ladrc_ss(wc, wo, b0, dt, eso: str = "zoh", alpha=(3.0, 3.0, 1.0)) -> SISO:
+    """LADRC of one joint from y to u with r = 0 (module docstring), 3 states."""
+    if eso not in ESO_METHODS:
+        raise ValueError(f"eso={eso!r} is not allowed; choose one of {ESO_METHODS}")
+    wc, wo, b0, dt = _f(wc, wo, b0, dt)
+    Phi, Gu, Gy = discrete_eso(wo, b0, dt, eso, alpha)
+    K = -jnp.stack([wc**2, 2 * wc, jnp.ones_like(wc)]) / b0
+    Ac = Phi + Gu[:, None] * K[None, :]
+    # state scaled by diag(1, T, T^2) (entries O(1): z1, T z2, T^2 z3); same transfer function
+    s = jnp.stack([jnp.ones_like(dt), dt, dt * dt])
+    Ac, Gy, K = Ac * s[:, None] / s[None, :], Gy * s, K / s
+    if eso == "euler_delayed":
+        return SISO(Ac, Gy, K, jnp.zeros_like(wc))
+    return SISO(Ac, Gy, K @ Ac, K @ Gy)
+
+
+def pid_ss(kp, ki, kd, tf, dt) -> SISO:
+    """PID of ``ladrc_jax.controllers.pid`` from y to u with r = 0 (no clamp), 3 states."""
+    kp, ki, kd, tf, dt = _f(kp, ki, kd, tf, dt)
+    a = dt / (tf + dt)
+    one, zero = jnp.ones_like(a), jnp.zeros_like(a)
+    A = jnp.stack([jnp.stack([one, zero, zero]), jnp.stack([zero, zero, zero]),
+                   jnp.stack([zero, -a / dt, 1 - a])])
+    B = jnp.stack([-dt + zero, one, a / dt])
+    C = jnp.stack([ki, a * kd / dt, -kd * (1 - a)])
+    return SISO(A, B, C, -kp - ki * dt - kd * a / dt)
+
+
+def controller_ss(gains, joint: int, dt, eso: str = "zoh") -> SISO:
+    """``ladrc_ss`` or ``pid_ss`` of joint ``joint`` (0 or 1) of ``gains``."""
+    if isinstance(gains, LADRCGains):
+        wc, wo, b0 = (jnp.broadcast_to(jnp.asarray(x), (2,))[joint] for x in gains[:3])
+        return ladrc_ss(wc, wo, b0, dt, eso, gains.alpha)
+    if isinstance(gains, PIDGains):
+        kp, ki, kd, tf = (jnp.broadcast_to(jnp.asarray(x), (2,))[joint] for x in gains)
+        return pid_ss(kp, ki, kd, tf, dt)
+    raise TypeError(f"gains must be LADRCGains or PIDGains, got {type(gains).__name__}")
+
+
+def closed_loop_ss(ctrl: SISO, plant: SISO) -> SISO:
+    """Closed loop u = C y, y = P u from sensor noise n (y_measured = y + n) to u.
+
+    State (plant, controller); A is the closed-loop state matrix.
+    """
+    Ap, Bp, Cp = plant.A, plant.B, plant.C
+    Ac, Bc, Cc, Dc = ctrl
+    top = jnp.concatenate([Ap + Dc * jnp.outer(Bp, Cp), jnp.outer(Bp, Cc)], axis=1)
+    bot = jnp.concatenate([jnp.outer(Bc, Cp), Ac], axis=1)
+    A = jnp.concatenate([top, bot], axis=0)
+    B = jnp.concatenate([Bp * Dc, Bc])
+    C = jnp.concatenate([Dc * Cp, Cc])
+    return SISO(A, B, C, Dc)
+
+
+# ------------------------------------------------------------------------------------------
+# polynomials in w = z - 1
+
+
+def _faddeev(M):
+    """Faddeev-LeVerrier: coefficients c (n + 1,) of det(s I - M) (highest power first) and
+    the matrices M_1..M_n with adj(s I - M) = sum_k M_k s^(n - k)."""
+    n = M.shape[-1]
+    eye = jnp.eye(n, dtype=M.dtype)
+    coeffs, mats = [jnp.ones((), M.dtype)], []
+    Mk = jnp.zeros_like(M)
+    for k in range(1, n + 1):
+        Mk = M @ Mk + coeffs[-1] * eye
+        mats.append(Mk)
+        coeffs.append(-jnp.trace(M @ Mk) / k)
+    return jnp.stack(coeffs), mats
+
+
+def charpoly(M):
+    """Characteristic polynomial det(s I - M), (n + 1,) highest power first."""
+    return _faddeev(M)[0]
+
+
+def tf_delta(sys: SISO):
+    """(num, den) of G(z) = C (zI - A)^-1 B + D as polynomials in w = z - 1, each (n + 1,).
+
+    den = det(w I - (A - I)); num = C adj(w I - (A - I)) B + D den, the adjugate from the
+    Faddeev-LeVerrier matrices (no difference of two nearly equal polynomials).
+    """
+    A, B, C, D = sys
+    Ad = A - jnp.eye(A.shape[-1], dtype=A.dtype)
+    den, mats = _faddeev(Ad)
+    cab = jnp.stack([jnp.zeros((), A.dtype)] + [C @ Mk @ B for Mk in mats])
+    return cab + D * den, den
+
+
+def make_loop(ctrl: SISO, plant: SISO, dt) -> Loop:
+    """The ``Loop`` of a controller and a plant state space."""
+    num_c, den_c = tf_delta(ctrl)
+    num_p, den_p = tf_delta(plant)
+    return Loop(num_c, den_c, num_p, den_p, jnp.asarray(dt, num_c.dtype))
+
+
+def joint_loop(gains, joint: int, b, dt, eso: str = "zoh", plant: str = "exact") -> Loop:
+    """The ``Loop`` of joint ``joint`` of ``gains`` around the plant y'' = b u."""
+    return make_loop(controller_ss(gains, joint, dt, eso), plant_ss(b, dt, plant), dt)
+
+
+def _polyval(p, w):
+    out = jnp.zeros_like(w) + p[0]
+    for c in p[1:]:
+        out = out * w + c
+    return out
+
+
+def delta_point(omega, dt):
+    """w = e^{j omega T} - 1 without cancellation, complex (...)."""
+    x = omega * dt
+    return jax.lax.complex(-2.0 * jnp.sin(0.5 * x) ** 2, jnp.sin(x))
+
+
+def frequency_response(loop: Loop, omega) -> dict:
+    """L, S, T, C, P and noise -> torque N = C S at the frequencies ``omega`` (rad/s), complex.
+
+    Returns
+    -------
+    {"L", "S", "T", "C", "P", "N"}: arrays shaped like ``omega``.
+    """
+    w = delta_point(jnp.asarray(omega, loop.num_c.dtype), loop.dt)
+    C = _polyval(loop.num_c, w) / _polyval(loop.den_c, w)
+    P = _polyval(loop.num_p, w) / _polyval(loop.den_p, w)
+    L = -C * P
+    S = 1.0 / (1.0 + L)
+    return {"L": L, "S": S, "T": L * S, "C": C, "P": P, "N": C * S}
+
+
+def _loop_value(loop: Loop, log_omega):
+    return frequency_response(loop, jnp.exp(log_omega))["L"]
+
+
+# ------------------------------------------------------------------------------------------
+# margins
+
+
+def frequency_grid(dt, n: int = N_GRID, decades: float = DECADES):
+    """Log-spaced frequencies (n,) from 10^-decades x Nyquist up to pi / T (rad/s)."""
+    dt = jnp.asarray(dt, jnp.result_type(float))
+    top = jnp.log(jnp.pi / dt)
+    return jnp.exp(jnp.linspace(top - decades * np.log(10.0), top, n))
+
+
+def _bisect(g, lo, hi):
+    """Root of g in [lo, hi] (log omega), g(lo), g(hi) of opposite signs; vectorised."""
+    def body(_, c):
+        lo, hi, glo = c
+        mid = 0.5 * (lo + hi)
+        gm = g(mid)
+        left = jnp.sign(gm) == jnp.sign(glo)
+        return jnp.where(left, mid, lo), jnp.where(left, hi, mid), jnp.where(left, gm, glo)
+
+    lo, hi, _ = jax.lax.fori_loop(0, _BISECT, body, (lo, hi, g(lo)))
+    return 0.5 * (lo + hi)
+
+
+def _polish(g, x):
+    """x - g(x) / g'(x) at a refined root x held constant: the same value, and the gradient
+    of the root with respect to whatever g closes over (implicit-function theorem)."""
+    x = jax.lax.stop_gradient(x)
+    gv, gd = jax.jvp(g, (x,), (jnp.ones_like(x),))
+    safe = jnp.where(gd == 0, 1.0, gd)
+    return x - jnp.where(gd == 0, 0.0, gv / safe)
+
+
+def _crossings(g, mask_extra, log_grid):
+    """Up to MAX_CROSS roots of g between grid points: (log omega (K,), valid (K,))."""
+    gv = g(log_grid)
+    change = (jnp.sign(gv[:-1]) != jnp.sign(gv[1:])) & (gv[:-1] != 0)
+    change = change & mask_extra
+    idx = jnp.nonzero(change, size=MAX_CROSS, fill_value=0)[0]
+    valid = jnp.arange(MAX_CROSS) < jnp.sum(change)
+    root = _bisect(g, log_grid[idx], log_grid[idx + 1])
+    return _polish(g, root), valid
+
+
+def _golden_min(f, lo, hi):
+    """Minimiser of f on [lo, hi] by golden-section search (log omega)."""
+    r = 0.5 * (np.sqrt(5.0) - 1.0)
+
+    def body(_, c):
+        lo, hi = c
+        a, b = hi - r * (hi - lo), lo + r * (hi - lo)
+        left = f(a) < f(b)
+        return jnp.where(left, lo, a), jnp.where(left, b, hi)
+
+    lo, hi = jax.lax.fori_loop(0, _GOLDEN, body, (lo, hi))
+    return jax.lax.stop_gradient(0.5 * (lo + hi))
+
+
+def noise_gain(ctrl: SISO, plant: SISO):
+    """H2 norm of the closed loop from white sensor noise on y to u (N m per rad).
+
+    sqrt(D^2 + C W C^T) with W = A W A^T + B B^T solved through (I - A kron A) vec W =
+    vec(B B^T); the state is rescaled by the diagonal of A's row norms first. ``inf`` when the
+    closed loop is not stable.
+    """
+    cl = closed_loop_ss(ctrl, plant)
+    A, B, C, D = cl
+    n = A.shape[-1]
+    s = jnp.maximum(jnp.max(jnp.abs(A), axis=1), jnp.abs(B))  # similarity scaling
+    s = jnp.where(s > 0, s, 1.0)
+    A, B, C = A / s[:, None] * s[None, :], B / s, C * s
+    lhs = jnp.eye(n * n, dtype=A.dtype) - jnp.kron(A, A)
+    W = jnp.linalg.solve(lhs, jnp.outer(B, B).reshape(-1)).reshape(n, n)
+    h2 = D**2 + C @ W @ C
+    stable = jnp.max(jnp.abs(jnp.linalg.eigvals(cl.A))) < 1.0
+    return jnp.where(stable & (h2 >= 0), jnp.sqrt(jnp.where(h2 >= 0, h2, 0.0)), jnp.inf)
+
+
+def margins_from_response(resp, dt, radius, n_grid: int = N_GRID,
+                          decades: float = DECADES) -> Margins:
+    """Margins of a loop given its response ``resp(log_omega) -> L`` (complex, vectorised).
+
+    ``radius`` is the closed-loop spectral radius (stability); the noise gain is left nan
+    (``loop_margins`` fills it).
+    """
+    dt = jnp.asarray(dt, jnp.result_type(float))
+    log_grid = jnp.log(frequency_grid(dt, n_grid, decades))
+    Lg = resp(log_grid)
+
+    # phase crossovers: Im L = 0 with Re L < 0 (and the Nyquist frequency, where L is real)
+    def g_phase(x):
+        return jnp.imag(resp(x))
+
+    neg = (jnp.real(Lg[:-1]) < 0) | (jnp.real(Lg[1:]) < 0)
+    x_pc, v_pc = _crossings(g_phase, neg, log_grid)
+    L_pc = resp(x_pc)
+    v_pc = v_pc & (jnp.real(L_pc) < 0)
+    x_pc = jnp.concatenate([x_pc, log_grid[-1:]])
+    L_pc = jnp.concatenate([L_pc, Lg[-1:]])
+    v_pc = jnp.concatenate([v_pc, jnp.real(Lg[-1:]) < 0])
+    mag = jnp.abs(jnp.where(v_pc, L_pc, 1.0))
+    gm_db = -20.0 * jnp.log10(jnp.where(mag > 0, mag, 1e-300))
+    up = v_pc & (gm_db > 0)
+    down = v_pc & (gm_db < 0)
+    gm_up = jnp.min(jnp.where(up, gm_db, jnp.inf))
+    gm_down = jnp.max(jnp.where(down, gm_db, -jnp.inf))
+
+    # gain crossovers: log |L|^2 = 0
+    def g_mag(x):
+        L = resp(x)
+        return jnp.log(jnp.real(L) ** 2 + jnp.imag(L) ** 2)
+
+    x_gc, v_gc = _crossings(g_mag, jnp.ones(log_grid.shape[0] - 1, bool), log_grid)
+    L_gc = resp(x_gc)
+    pm = jnp.degrees(jnp.angle(-jnp.where(v_gc, L_gc, -1.0)))  # 180 + arg L in (-180, 180]
+    w_gc = jnp.exp(x_gc)
+    dm = jnp.where(pm > 0, jnp.radians(pm) / w_gc, 0.0)
+    pm_min = jnp.min(jnp.where(v_gc, pm, jnp.inf))
+    i_pm = jnp.argmin(jnp.where(v_gc, pm, jnp.inf))
+    dm_min = jnp.min(jnp.where(v_gc, dm, jnp.inf))
+
+    # peak sensitivity: min |1 + L|
+    dist = jnp.abs(1.0 + Lg)
+    i = jnp.argmin(dist)
+    lo = log_grid[jnp.maximum(i - 1, 0)]
+    hi = log_grid[jnp.minimum(i + 1, log_grid.shape[0] - 1)]
+
+    def d2(x):
+        L = resp(x)
+        return (1.0 + jnp.real(L)) ** 2 + jnp.imag(L) ** 2
+
+    x_ms = _golden_min(d2, lo, hi)
+    ms = 1.0 / jnp.sqrt(d2(x_ms))
+    return Margins(radius < 1.0, radius, gm_up, gm_down, pm_min, dm_min, dm_min / dt, ms,
+                   jnp.where(jnp.any(v_gc), w_gc[i_pm], jnp.nan), jnp.exp(x_ms),
+                   jnp.full_like(ms, jnp.nan))
+
+
+def loop_margins(ctrl: SISO, plant: SISO, dt, n_grid: int = N_GRID,
+                 decades: float = DECADES) -> Margins:
+    """``Margins`` of the loop L = -C P (module docstring); pure jnp, vmappable."""
+    loop = make_loop(ctrl, plant, dt)
+    radius = jnp.max(jnp.abs(jnp.linalg.eigvals(closed_loop_ss(ctrl, plant).A)))
+    m = margins_from_response(lambda x: _loop_value(loop, x), dt, radius, n_grid, decades)
+    return m._replace(noise_to_torque=noise_gain(ctrl, plant))
+
+
+def joint_margins(gains, joint: int, b, dt, eso: str = "zoh", plant: str = "exact",
+                  n_grid: int = N_GRID) -> Margins:
+    """``Margins`` of joint ``joint`` of ``gains`` around y'' = b u (b in rad/s^2 per N m)."""
+    return loop_margins(controller_ss(gains, joint, dt, eso), plant_ss(b, dt, plant), dt,
+                        n_grid)
+
+
+# ------------------------------------------------------------------------------------------
+# operating envelope
+
+
+class Envelope(NamedTuple):
+    """Operating points of the loop analysis.
+
+    Attributes
+    ----------
+    theta2 : (n,) elbow angles (rad).  payload : (m,) tip masses (kg).
+    b : (m, n, 2) true input gains diag(M^-1) at each (payload, theta2), per joint.
+    """
+
+    theta2: Any
+    payload: Any
+    b: Any
+
+
+DEFAULT_PAYLOADS = (0.0, 0.75, 1.5)
+
+
+def envelope(arm, reference=None, payloads=DEFAULT_PAYLOADS, n_theta: int = 16,
+             theta2=None) -> Envelope:
+    """The envelope: theta2 samples along ``reference`` (or given) x ``payloads``.
+
+    With a ``Reference``, ``n_theta`` values evenly spaced between the smallest and largest
+    theta2 it visits (the path is continuous, so each is visited; the hanging start
+    theta2 = 0 is included when it is visited). ``theta2`` (rad) overrides. M depends on q
+    only through theta2, so b is exact at these points.
+    """
+    from ladrc_jax.dynamics import input_gains
+
+    if theta2 is None:
+        if reference is None:
+            from ladrc_jax.planner import octagon_reference
+
+            reference = octagon_reference(arm)
+        th = np.asarray(reference.q)[:, 1]
+        theta2 = np.linspace(th.min(), th.max(), int(n_theta))
+        if th.min() <= 0.0 <= th.max():
+            theta2 = np.unique(np.append(theta2, 0.0))
+    theta2 = np.atleast_1d(np.asarray(theta2, float))
+    payloads = np.atleast_1d(np.asarray(payloads, float))
+    q = np.stack([np.zeros_like(theta2), theta2], axis=-1)
+    b = np.stack([np.asarray(input_gains(arm._replace(payload=float(p)), q)) for p in payloads])
+    return Envelope(theta2, payloads, b)
+
+
+def envelope_margins(gains, env: Envelope, dt, eso: str = "zoh", plant: str = "exact",
+                     n_grid: int = N_GRID) -> Margins:
+    """``Margins`` at every envelope point, fields (m, n, 2) (payload, theta2, joint)."""
+    b = jnp.asarray(env.b)
+
+    def at(bpoint):  # (2,)
+        return jax.tree_util.tree_map(
+            lambda *xs: jnp.stack(xs),
+            *[joint_margins(gains, j, bpoint[j], dt, eso, plant, n_grid) for j in range(2)])
+
+    return jax.vmap(jax.vmap(at))(b)
+
+
+WORST = {"gain_margin_up_db": "min", "gain_margin_down_db": "max", "phase_margin_deg": "min",
+         "delay_margin_s": "min", "delay_margin_samples": "min", "ms": "max",
+         "noise_to_torque": "max", "radius": "max"}
+
+
+def worst_case(m: Margins) -> dict:
+    """Worst value per joint over the envelope axes of ``envelope_margins``' output.
+
+    Returns
+    -------
+    {field: (2,) numpy} for the fields of ``WORST`` (min of margins, max of Ms, noise gain
+    and radius), plus ``"stable"`` (2,) bool (every point stable) and ``"argworst"``
+    {field: (2, 2) (payload index, theta2 index)}.
+    """
+    out, arg = {}, {}
+    for f, how in WORST.items():
+        v = np.asarray(getattr(m, f), float).reshape(-1, 2)
+        pick = np.nanargmin if how == "min" else np.nanargmax
+        k = pick(np.where(np.isnan(v), np.inf if how == "min" else -np.inf, v), axis=0)
+        out[f] = v[k, [0, 1]]
+        arg[f] = np.stack(np.unravel_index(k, np.shape(m.ms)[:-1]), axis=-1)
+    out["stable"] = np.asarray(m.stable).reshape(-1, 2).all(axis=0)
+    out["argworst"] = arg
+    return out
+
+
+def soft_min(x, tau, axis=None):
+    """Smooth minimum -tau log sum exp(-x / tau) <= min x (a conservative surrogate)."""
+    return -tau * jax.nn.logsumexp(-jnp.asarray(x) / tau, axis=axis)
+
+
+# ------------------------------------------------------------------------------------------
+# the coupled 2x2 loop
+
+
+def coupled_plant(arm, q, dt):
+    """ZOH discretisation of the arm linearised at rest at q: (A (4, 4), B (4, 2)).
+
+    qdd = M(q)^-1 (u - dG/dq dq): the full inverse mass matrix couples the joints and the
+    gravity stiffness dG/dq acts as a spring (positive or negative). State (q, qd) offsets.
+    """
+    import jax.scipy.linalg as jsl
+
+    from ladrc_jax.dynamics import bias_forces, inverse_mass_matrix
+
+    q = jnp.asarray(q, jnp.result_type(float))
+    Minv = inverse_mass_matrix(arm, q)
+    Kg = jax.jacfwd(lambda qq: bias_forces(arm, qq, jnp.zeros(2, q.dtype)))(q)
+    zero, eye = jnp.zeros((2, 2), q.dtype), jnp.eye(2, dtype=q.dtype)
+    Ac = jnp.block([[zero, eye], [-Minv @ Kg, zero]])
+    Bc = jnp.concatenate([zero, Minv], axis=0)
+    big = jnp.zeros((6, 6), q.dtype).at[:4, :4].set(Ac).at[:4, 4:].set(Bc)
+    E = jsl.expm(big * dt)
+    return E[:4, :4], E[:4, 4:]
+
+
+def _coupled_matrices(gains, arm, q, dt, eso, open_joint):
+    """State space of the 2x2 loop broken at the input of ``open_joint``, the other closed:
+    (A, B, C) with input the injected torque v, output -u_open (so L = C (zI - A)^-1 B)."""
+    Ap, Bp = coupled_plant(arm, q, dt)
+    cs = [controller_ss(gains, j, dt, eso) for j in range(2)]
+    nc = 3
+    n = 4 + 2 * nc
+    A = jnp.zeros((n, n), Ap.dtype).at[:4, :4].set(Ap)
+    # measured angle of joint j: x_p[j]; controller j: x_c+ = Ac x_c + Bc y_j
+    # u_j = Cc x_c + Dc y_j; the plant sees u_closed from the closed joint and v at the open one
+    B = jnp.zeros(n, Ap.dtype)
+    C = jnp.zeros(n, Ap.dtype)
+    for j, c in enumerate(cs):
+        sl = slice(4 + j * nc, 4 + (j + 1) * nc)
+        A = A.at[sl, sl].set(c.A).at[sl, j].add(c.B)
+        if j == open_joint:
+            B = B.at[:4].set(Bp[:, j])
+            C = C.at[sl].set(-c.C).at[j].add(-c.D)
+        else:
+            A = A.at[:4, sl].add(jnp.outer(Bp[:, j], c.C)).at[:4, j].add(Bp[:, j] * c.D)
+    return A, B, C
+
+
+def coupled_margins(gains, arm, q, dt, eso: str = "zoh", n_grid: int = N_GRID) -> Margins:
+    """Loop-at-a-time margins of the coupled loop at q (rad), fields (2,) per broken joint.
+
+    Joint j's loop is broken at its plant input while the other joint's loop stays closed,
+    around ``coupled_plant`` (full M^-1 and gravity stiffness at q). Loop-at-a-time rather
+    than a multivariable disk margin: each joint has its own actuator and its own gain error
+    (b varies per joint), which is exactly a perturbation at one input with the other loop
+    working; a simultaneous diagonal disk margin would need a structured singular value.
+    The noise gain is that of joint j's own noise to its torque with both loops closed.
+    """
+    out = []
+    for j in range(2):
+        A, B, C = _coupled_matrices(gains, arm, q, dt, eso, j)
+        n = A.shape[-1]
+
+        def resp(x, A=A, B=B, C=C, n=n):
+            z = jnp.exp(1j * jnp.exp(x) * dt)
+            M = z[..., None, None] * jnp.eye(n) - A
+            return jnp.einsum("i,...i->...", C,
+                              jnp.linalg.solve(M, jnp.broadcast_to(B, z.shape + (n,))[..., None]
+                                               )[..., 0])
+
+        A_cl = A + jnp.outer(B, -C)  # v = -(output) = u_open
+        radius = jnp.max(jnp.abs(jnp.linalg.eigvals(A_cl)))
+        m = margins_from_response(resp, dt, radius, n_grid)
+        out.append(m._replace(noise_to_torque=jnp.asarray(jnp.nan, m.ms.dtype)))
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *out)
