@@ -32,9 +32,16 @@ import jax.numpy as jnp
 ESO_METHODS = ("zoh", "euler", "euler_delayed")
 
 
+def _as_float(x):
+    """``x`` as a JAX array of a floating dtype: integer input (``wo=500``) is promoted to the
+    default float dtype, so that the matrices built from it are not truncated to integers."""
+    x = jnp.asarray(x)
+    return x.astype(jnp.result_type(x, float))
+
+
 def leso_gains(wo, alpha=(3.0, 3.0, 1.0)):
     """Continuous observer gains L = (a1 wo, a2 wo^2, a3 wo^3), shape (..., 3)."""
-    wo = jnp.asarray(wo)
+    wo = _as_float(wo)
     a = jnp.asarray(alpha, dtype=wo.dtype)
     return jnp.stack([a[0] * wo, a[1] * wo**2, a[2] * wo**3], axis=-1)
 
@@ -54,7 +61,7 @@ def continuous_eso(wo, b0, alpha=(3.0, 3.0, 1.0)):
 
 def zoh_observer_gain(wo, dt):
     """Current-observer gain placing all three poles of (I - L C) A_d at exp(-wo dt)."""
-    beta = jnp.exp(-jnp.asarray(wo) * dt)
+    beta = jnp.exp(-_as_float(wo) * dt)
     return jnp.stack([1 - beta**3,
                       1.5 / dt * (1 - beta) ** 2 * (1 + beta),
                       (1 - beta) ** 3 / dt**2], axis=-1)
@@ -75,7 +82,7 @@ def discrete_eso(wo, b0, dt, method="zoh", alpha=(3.0, 3.0, 1.0)):
     """
     if method not in ESO_METHODS:
         raise ValueError(f"eso={method!r} is not allowed; choose one of {ESO_METHODS}")
-    wo = jnp.asarray(wo)
+    wo = _as_float(wo)
     b0 = jnp.asarray(b0, dtype=wo.dtype) + jnp.zeros_like(wo)
     if method == "zoh":
         L = zoh_observer_gain(wo, dt)

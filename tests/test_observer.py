@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import ladrc_jax as lj
-from ladrc_jax.observer import discrete_eso, eso_update
+from ladrc_jax.observer import discrete_eso, eso_update, zoh_observer_gain
 
 
 def _charpoly(M):
@@ -73,3 +73,25 @@ def test_observer_recovers_state_and_constant_disturbance(method):
         np.testing.assert_allclose(zs[-500:-1, 0], y[-499:], atol=2e-5)
     if method == "zoh":  # the exact current observer is exact on this plant
         np.testing.assert_allclose(zs[-500:, 1], v[-500:], atol=1e-6)
+
+
+INT_CASES = {
+    "leso_gains": lambda x: lj.leso_gains(x(500), (x(3), x(3), x(1))),
+    "continuous_eso": lambda x: lj.continuous_eso(x(500), x(55)),
+    "zoh_observer_gain": lambda x: zoh_observer_gain(x(500), 1e-3),
+    "discrete_eso-zoh": lambda x: discrete_eso(x(500), x(55), 1e-3, "zoh"),
+    "discrete_eso-euler": lambda x: discrete_eso(x(500), x(55), 1e-3, "euler"),
+    "discrete_eso-euler_delayed": lambda x: discrete_eso(x(500), x(55), 1e-3, "euler_delayed"),
+    "discrete_eso-per_joint": lambda x: discrete_eso(jnp.array([x(500), x(200)]),
+                                                     jnp.array([x(20), x(55)]), 1e-3),
+}
+
+
+@pytest.mark.parametrize("name", sorted(INT_CASES))
+def test_int_arguments_give_the_float_result(name):
+    """Python ints are promoted to the default float dtype, never truncating the matrices."""
+    call = INT_CASES[name]
+    got, want = jax.tree_util.tree_leaves(call(int)), jax.tree_util.tree_leaves(call(float))
+    for g, w in zip(got, want, strict=True):
+        assert g.dtype == w.dtype == jnp.result_type(float)
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))

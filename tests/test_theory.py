@@ -214,3 +214,64 @@ def test_loop_jacobian_agrees_with_linear_theory(nominal_run):
     # the joint-2 linear loop at the sample's theta2 predicts the bare arm's radius to ~5 %
     lin = float(th.stability_radius(lad, BARE, 1e-3, "zoh", theta2=(float(ref.q[400, 1]),))[1])
     assert bad[1] == pytest.approx(lin, rel=0.05)
+
+
+# ---------------------------------------------------------------- Python ints as arguments
+
+
+def _int_gains(x):
+    return lj.LADRCGains(wc=(x(35), x(30)), wo=(x(500), x(500)), b0=(x(20), x(55)),
+                         alpha=(x(3), x(3), x(1)))
+
+
+INT_CASES = {
+    "linear_closed_loop-continuous": lambda x, ref: th.linear_closed_loop(x(30), x(500), x(55),
+                                                                          x(525)),
+    "linear_closed_loop-zoh": lambda x, ref: th.linear_closed_loop(x(30), x(500), x(55), x(525),
+                                                                   1e-3, "zoh"),
+    "linear_closed_loop-euler": lambda x, ref: th.linear_closed_loop(
+        x(30), x(500), x(55), x(525), 1e-3, "euler", plant="semi_implicit"),
+    "linear_closed_loop-euler_delayed": lambda x, ref: th.linear_closed_loop(
+        x(30), x(500), x(55), x(525), 1e-3, "euler_delayed", plant="euler"),
+    "closed_loop_eigenvalues": lambda x, ref: th.closed_loop_eigenvalues(x(30), x(500), x(55),
+                                                                         x(525), 1e-3),
+    "spectral_radius": lambda x, ref: th.spectral_radius(x(30), x(500), x(55), x(525), 1e-3),
+    "spectral_abscissa": lambda x, ref: th.spectral_abscissa(x(30), x(500), x(55), x(525),
+                                                             (x(3), x(3), x(1))),
+    "observer_polynomial": lambda x, ref: th.observer_polynomial(x(500), (x(3), x(3), x(1))),
+    "controller_polynomial": lambda x, ref: th.controller_polynomial(x(30)),
+    "routh_hurwitz": lambda x, ref: th.routh_hurwitz([x(1), x(3), x(3), x(1)]),
+    "observer_constants": lambda x, ref: th.observer_constants((x(3), x(3), x(1))),
+    "theorem1_bound": lambda x, ref: th.theorem1_bound(x(500), x(2000), x(3), (x(3), x(3), x(1))),
+    "theorem2_bound": lambda x, ref: th.theorem2_bound(x(30), [x(1), x(2), x(3)], x(1)),
+    "tracking_bound": lambda x, ref: th.tracking_bound(x(30), [x(1), x(2), x(3)], [x(1), x(2)],
+                                                       x(1)),
+    "true_input_gains": lambda x, ref: th.true_input_gains(lj.ArmParams(), [x(0), x(1), x(2)]),
+    "stability_radius": lambda x, ref: th.stability_radius(_int_gains(x), lj.ArmParams(), 1e-3),
+    "is_stable": lambda x, ref: th.is_stable(_int_gains(x), BARE, 1e-3, "euler"),
+    "hurwitz_checks": lambda x, ref: th.hurwitz_checks(_int_gains(x)),
+    "loop_jacobian": lambda x, ref: th.loop_jacobian(lj.ArmParams(), _int_gains(x), ref, 100,
+                                                     dt=1e-3),
+    "simulate": lambda x, ref: lj.simulate(lj.ArmParams(), _int_gains(x), ref,
+                                           lj.scenario("nominal", plan=SHORT)),
+    "simulate-pid": lambda x, ref: lj.simulate(
+        lj.ArmParams(), lj.PIDGains(kp=(x(300), x(150)), ki=(x(50), x(40)), kd=(x(1), x(1))), ref,
+        lj.scenario("nominal", plan=SHORT)),
+}
+
+
+@pytest.fixture(scope="module")
+def short_ref():
+    return lj.octagon_reference(lj.ArmParams(), dt=1e-3, plan=SHORT)
+
+
+@pytest.mark.parametrize("name", sorted(INT_CASES))
+def test_int_arguments_give_the_float_result(name, short_ref):
+    """Every theory entry point (and simulate) returns with ints what it returns with floats."""
+    call = INT_CASES[name]
+    got = jax.tree_util.tree_leaves(call(int, short_ref))
+    want = jax.tree_util.tree_leaves(call(float, short_ref))
+    for g, w in zip(got, want, strict=True):
+        g, w = np.asarray(g), np.asarray(w)
+        assert g.dtype == w.dtype
+        np.testing.assert_array_equal(g, w)
