@@ -18,7 +18,7 @@ import numpy as np
 
 # Reflected motor + reducer inertia that makes the true input gains (M^-1)_11 and
 # (M^-1)_22 of the Table 2 arm equal Table 1's b0 = (20, 55) at theta2 = 90 deg
-# (see ``armature_for_gains`` and DESIGN.md, "Theory").
+# (see ``armature_for_gains`` and docs/model.md, "Input gains and the armature").
 DEFAULT_ARMATURE = (0.00922, 0.01626)
 
 
@@ -34,7 +34,7 @@ class ArmParams(NamedTuple):
     g : float
         Gravitational acceleration (m/s^2).
     payload : float
-        Point mass at the end effector (kg); adds to a1..a5 (DESIGN.md, "The model").
+        Point mass at the end effector (kg); adds to a1..a5 (docs/model.md, "The model").
     armature : (2,) float
         Reflected actuator inertia (J1, J2) added to M11 and M22 (kg m^2).
         ``(0, 0)`` is the bare arm of Table 2.

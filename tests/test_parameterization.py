@@ -93,7 +93,8 @@ def bare_limit():
 def test_unstable_start_is_refused_with_the_radii(bare_limit):
     p = parameterization(LAD)
     rep = bare_limit.report(LAD)
-    assert not rep.stable and rep.radius[1] > 1.2  # DESIGN: 1.106 at theta2 = 90 deg
+    assert not rep.stable and rep.radius[1] > 1.2  # 1.106 at theta2 = 90 deg, 1.251 worst case
+    # (docs/model.md, "Stability of the linear loop")
     with pytest.raises(ValueError, match="outside the discrete stability region"):
         check_start(p, bare_limit, LAD)
 

@@ -14,7 +14,8 @@ BARE = lj.ArmParams(armature=(0.0, 0.0))
 SHORT = lj.OctagonPlan(approach_time=0.3, segment_time=0.3, hold_time=0.0)
 
 
-# ---------------------------------------------------------------- linear loop, DESIGN table
+# ---------------------------------------------------------------- linear loop
+# numbers: docs/model.md, "Stability of the linear loop" (joint 2 of the bare arm, Table 1 gains)
 
 
 def test_continuous_bare_joint2_unstable_poles():
@@ -27,7 +28,7 @@ def test_continuous_bare_joint2_unstable_poles():
 
 @pytest.mark.parametrize("eso, plant, rho", [("zoh", "exact", 1.106), ("euler", "exact", 1.21),
                                              ("euler", "semi_implicit", 0.976)])
-def test_discrete_spectral_radius_matches_design_table(eso, plant, rho):
+def test_discrete_spectral_radius_matches_documented_table(eso, plant, rho):
     r = float(th.spectral_radius(30.0, 500.0, 55.0, 525.0, 1e-3, eso, plant=plant))
     assert r == pytest.approx(rho, abs=0.0015)
 
