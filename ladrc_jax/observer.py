@@ -14,12 +14,15 @@ Every discretisation is one affine update  z_k = Phi z_{k-1} + Gamma_u u_{k-1} +
     Phi = (I - L C) A_d, Gamma_u = (I - L C) B_d b0, Gamma_y = L. Eigenvalues: beta (x3).
     Requires alpha = (3, 3, 1).
 ``"euler"``
-    Forward Euler of (22) (the paper's ode1) fed the current sample: z_k from
-    (z_{k-1}, u_{k-1}, y_k), then u_k = law(z_k). Phi = I + T (A - L C),
-    Gamma_u = T B b0, Gamma_y = T L. Eigenvalues: 1 - wo T (x3) for alpha = (3, 3, 1).
+    Forward Euler of (22) fed the current sample: z_k from (z_{k-1}, u_{k-1}, y_k), then
+    u_k = law(z_k). Phi = I + T (A - L C), Gamma_u = T B b0, Gamma_y = T L.
+    Eigenvalues: 1 - wo T (x3) for alpha = (3, 3, 1). This is *not* what a fixed-step ode1
+    solver makes of a continuous observer (that is ``"euler_delayed"``).
 ``"euler_delayed"``
     The same matrices in the other order: u_k = law(z_k) first, then z_{k+1} from
-    (z_k, u_k, y_k); the law sees an estimate one sample old (y_m = y_{k-1}).
+    (z_k, u_k, y_k); the law sees an estimate one sample old (y_m = y_{k-1}). This is the
+    paper's ode1: Simulink's fixed-step Euler solver outputs an integrator's state at t_k,
+    which it computed from the inputs at t_{k-1}.
 
 In every form the u fed to the observer is the *applied* (saturated) torque of the previous
 step, so the observer does not wind up when the actuator saturates.
