@@ -14,12 +14,15 @@ Every discretisation is one affine update  z_k = Phi z_{k-1} + Gamma_u u_{k-1} +
     Phi = (I - L C) A_d, Gamma_u = (I - L C) B_d b0, Gamma_y = L. Eigenvalues: beta (x3).
     Requires alpha = (3, 3, 1).
 ``"euler"``
-    Forward Euler of (22) (the paper's ode1) fed the current sample: z_k from
-    (z_{k-1}, u_{k-1}, y_k), then u_k = law(z_k). Phi = I + T (A - L C),
-    Gamma_u = T B b0, Gamma_y = T L. Eigenvalues: 1 - wo T (x3) for alpha = (3, 3, 1).
+    Forward Euler of (22) fed the current sample: z_k from (z_{k-1}, u_{k-1}, y_k), then
+    u_k = law(z_k). Phi = I + T (A - L C), Gamma_u = T B b0, Gamma_y = T L.
+    Eigenvalues: 1 - wo T (x3) for alpha = (3, 3, 1). This is *not* what a fixed-step ode1
+    solver makes of a continuous observer (that is ``"euler_delayed"``).
 ``"euler_delayed"``
     The same matrices in the other order: u_k = law(z_k) first, then z_{k+1} from
-    (z_k, u_k, y_k); the law sees an estimate one sample old (y_m = y_{k-1}).
+    (z_k, u_k, y_k); the law sees an estimate one sample old (y_m = y_{k-1}). This is the
+    paper's ode1: Simulink's fixed-step Euler solver outputs an integrator's state at t_k,
+    which it computed from the inputs at t_{k-1}.
 
 In every form the u fed to the observer is the *applied* (saturated) torque of the previous
 step, so the observer does not wind up when the actuator saturates.
@@ -32,9 +35,16 @@ import jax.numpy as jnp
 ESO_METHODS = ("zoh", "euler", "euler_delayed")
 
 
+def _as_float(x):
+    """``x`` as a JAX array of a floating dtype: integer input (``wo=500``) is promoted to the
+    default float dtype, so that the matrices built from it are not truncated to integers."""
+    x = jnp.asarray(x)
+    return x.astype(jnp.result_type(x, float))
+
+
 def leso_gains(wo, alpha=(3.0, 3.0, 1.0)):
     """Continuous observer gains L = (a1 wo, a2 wo^2, a3 wo^3), shape (..., 3)."""
-    wo = jnp.asarray(wo)
+    wo = _as_float(wo)
     a = jnp.asarray(alpha, dtype=wo.dtype)
     return jnp.stack([a[0] * wo, a[1] * wo**2, a[2] * wo**3], axis=-1)
 
@@ -54,7 +64,7 @@ def continuous_eso(wo, b0, alpha=(3.0, 3.0, 1.0)):
 
 def zoh_observer_gain(wo, dt):
     """Current-observer gain placing all three poles of (I - L C) A_d at exp(-wo dt)."""
-    beta = jnp.exp(-jnp.asarray(wo) * dt)
+    beta = jnp.exp(-_as_float(wo) * dt)
     return jnp.stack([1 - beta**3,
                       1.5 / dt * (1 - beta) ** 2 * (1 + beta),
                       (1 - beta) ** 3 / dt**2], axis=-1)
@@ -75,7 +85,7 @@ def discrete_eso(wo, b0, dt, method="zoh", alpha=(3.0, 3.0, 1.0)):
     """
     if method not in ESO_METHODS:
         raise ValueError(f"eso={method!r} is not allowed; choose one of {ESO_METHODS}")
-    wo = jnp.asarray(wo)
+    wo = _as_float(wo)
     b0 = jnp.asarray(b0, dtype=wo.dtype) + jnp.zeros_like(wo)
     if method == "zoh":
         L = zoh_observer_gain(wo, dt)
