@@ -366,7 +366,7 @@ def noise_gain(ctrl: SISO, plant: SISO):
     lhs = jnp.eye(n * n, dtype=A.dtype) - jnp.kron(A, A)
     W = jnp.linalg.solve(lhs, jnp.outer(B, B).reshape(-1)).reshape(n, n)
     h2 = D**2 + C @ W @ C
-    stable = jnp.max(jnp.abs(jnp.linalg.eigvals(cl.A))) < 1.0
+    stable = jnp.max(jnp.abs(jnp.linalg.eigvals(jax.lax.stop_gradient(cl.A)))) < 1.0
     return jnp.where(stable & (h2 >= 0), jnp.sqrt(jnp.where(h2 >= 0, h2, 0.0)), jnp.inf)
 
 
@@ -434,7 +434,9 @@ def loop_margins(ctrl: SISO, plant: SISO, dt, n_grid: int = N_GRID,
                  decades: float = DECADES) -> Margins:
     """``Margins`` of the loop L = -C P (module docstring); pure jnp, vmappable."""
     loop = make_loop(ctrl, plant, dt)
-    radius = jnp.max(jnp.abs(jnp.linalg.eigvals(closed_loop_ss(ctrl, plant).A)))
+    # the radius decides stability only: no derivative (eig has none in reverse mode)
+    radius = jnp.max(jnp.abs(jnp.linalg.eigvals(
+        jax.lax.stop_gradient(closed_loop_ss(ctrl, plant).A))))
     m = margins_from_response(lambda x: _loop_value(loop, x), dt, radius, n_grid, decades)
     return m._replace(noise_to_torque=noise_gain(ctrl, plant))
 

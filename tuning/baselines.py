@@ -88,8 +88,10 @@ def _cache_put(key, value):
 def _batch_fn(objective, param):
     key = (id(objective), id(param))
     if key not in _FN_CACHE:
-        def value(theta, w):
-            return objective(param.to_gains(theta), w)
+        kw = {"barrier": False} if isinstance(objective, Objective) else {}
+
+        def value(theta, w):  # loop constraints screen candidates; no barrier in the value
+            return objective(param.to_gains(theta), w, **kw)
         _cache_put(key, (objective, param, jax.jit(jax.vmap(value))))
     return _FN_CACHE[key][2]
 
@@ -100,7 +102,7 @@ _RADIUS_CHUNK = 512
 def _stable(param, limit, thetas) -> np.ndarray:
     """Bool (m,): inside the stability limit (all True without a limit or for PID)."""
     thetas = np.asarray(thetas)
-    if limit is None or param.kind != "ladrc" or len(thetas) == 0:
+    if limit is None or param.kind not in limit.kinds or len(thetas) == 0:
         return np.ones(len(thetas), bool)
     key = ("radius", id(param), id(limit))
     if key not in _FN_CACHE:
@@ -129,7 +131,7 @@ def _result(method, objective, param, thetas, vals, budget, discarded) -> Search
 
 def random_search(objective: Objective, param: Parameterization, budget: float, *,
                   seed: int = 0, start=None, limit=None, weights=None,
-                  batch: int = 32) -> SearchResult:
+                  batch: int = 32, max_draws_per_candidate: int = 100) -> SearchResult:
     """Log-uniform random search in the box of ``param``.
 
     Parameters
@@ -138,6 +140,8 @@ def random_search(objective: Objective, param: Parameterization, budget: float, 
     seed : PRNG seed of the candidates.
     start : gains evaluated as candidate 0 (the gradient tuner's start); optional.
     limit : ``StabilityLimit``; unstable draws are discarded (not counted) and redrawn.
+    max_draws_per_candidate : give up (ValueError) after this many discarded draws per
+        candidate.
     """
     n_cand = _check_budget(objective, budget)
     key = jax.random.PRNGKey(seed)
@@ -153,7 +157,7 @@ def random_search(objective: Objective, param: Parameterization, budget: float, 
                 thetas.append(th)
             else:
                 discarded += 1
-        if discarded > 100 * n_cand + 1000:
+        if discarded > max_draws_per_candidate * n_cand + 1000:
             raise ValueError("random search: almost no candidate in the box is inside the"
                              " stability region; narrow the bounds")
     thetas = np.asarray(thetas[:n_cand]).reshape(-1, param.n)

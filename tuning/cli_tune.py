@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 CHECKPOINT = "checkpoint.npz"
+SEARCH_FACTOR = 1.5  # constrained search baseline: box x/÷ 1.5 around the feasible start
 _OBJECTIVES: dict = {}
 
 
@@ -63,8 +64,30 @@ def register(subparsers) -> None:
                    help="iterations of the Pareto run (default: --iterations)")
     p.add_argument("--gains", choices=("simulation", "experiment"), default="simulation",
                    help="start from Table 1 (simulation) or Table 3 (experiment) gains")
-    p.add_argument("--mode", choices=("auto", "forward", "reverse"), default="auto",
-                   help="gradient mode (default: measure both, use the faster)")
+    p.add_argument("--mode", choices=("auto", "forward", "reverse"), default="forward",
+                   help="gradient mode (default: %(default)s; auto times both once and keeps"
+                   " the faster, so two runs may differ)")
+    c = p.add_argument_group(
+        "loop constraints", "required over the operating envelope (theta2 along the tuning path"
+        " x payload 0 .. the set's largest) for every joint; enforced by a log barrier and by"
+        " refusing infeasible steps (tuning.constraints)")
+    c.add_argument("--min-phase-margin", type=nonneg_float, default=45.0, metavar="DEG",
+                   help="minimum phase margin (deg) (default: %(default)s)")
+    c.add_argument("--max-ms", type=positive_float, default=2.0, metavar="MS",
+                   help="maximum peak sensitivity Ms = max|S| (default: %(default)s)")
+    c.add_argument("--min-gain-margin-up", type=positive_float, default=None, metavar="DB",
+                   help="minimum upper gain margin (dB) (default: none)")
+    c.add_argument("--min-gain-margin-down", type=positive_float, default=None, metavar="DB",
+                   help="minimum size of the lower gain margin (dB) (default: none)")
+    c.add_argument("--max-noise-gain", type=positive_float, default=None, metavar="NM_PER_RAD",
+                   help="maximum RMS torque per RMS sensor noise (N m/rad) (default: none)")
+    c.add_argument("--no-constraints", action="store_true",
+                   help="tune without loop constraints (stability limit only)")
+    c.add_argument("--robust", type=positive_float, default=None, metavar="R",
+                   help="robust mode: constraints also at b/R and b*R (b/b0 uncertainty), and"
+                   " a smooth worst case over the scenario set instead of the mean")
+    p.add_argument("--compare-pid", action="store_true",
+                   help="also tune PID from Table 1 under the same constraints and report it")
     p.add_argument("--on-unstable", choices=("refuse", "project"), default="refuse",
                    help="a start outside the discrete stability region is refused or"
                    " projected back (default: %(default)s)")
@@ -125,9 +148,10 @@ def run(args) -> int:
     from ladrc_jax.cli import UsageError
     from tuning import report as rp
     from tuning.baselines import grid_search, random_search
+    from tuning.constraints import ConstraintError, Constraints
     from tuning.fit import default_optimizer, fit, rollouts_to_reach
     from tuning.objective import TUNING_PLAN, ObjectiveConfig, make_heldout, make_objective
-    from tuning.parameterization import check_start, parameterization, stability_limit
+    from tuning.parameterization import check_start, default_limit, parameterization
     from tuning.pareto import effort_scales, pareto_front
 
     t0 = time.perf_counter()
@@ -142,24 +166,38 @@ def run(args) -> int:
         arm = arm._replace(armature=tuple(args.armature))
     plan = TUNING_PLAN._replace(approach_time=args.approach_time,
                                 segment_time=args.segment_time)
-    config = ObjectiveConfig(integrator=args.integrator, eso=args.eso)
+    config = ObjectiveConfig(integrator=args.integrator, eso=args.eso,
+                             reduce="max" if args.robust else "mean")
+    constraints = None if args.no_constraints else Constraints(
+        min_phase_margin_deg=args.min_phase_margin or None, max_ms=args.max_ms,
+        min_gain_margin_up_db=args.min_gain_margin_up,
+        min_gain_margin_down_db=args.min_gain_margin_down,
+        max_noise_to_torque=args.max_noise_gain, b_uncertainty=args.robust or 1.0)
     key = (tuple(np.ravel(np.concatenate([np.ravel(np.asarray(x, float)) for x in arm]))),
-           tuple(args.scenarios), args.seed, plan, config)
+           tuple(args.scenarios), args.seed, plan, config, constraints)
     if key not in _OBJECTIVES:  # repeated runs in one process reuse the compiled objective
         _OBJECTIVES.clear()
         obj = make_objective(arm, scenarios=args.scenarios, seed=args.seed, plan=plan,
-                             config=config)
+                             config=config, constraints=constraints)
         _OBJECTIVES[key] = {"objective": obj, "heldout": make_heldout(obj, args.seed + 1000)}
     cached = _OBJECTIVES[key]
     objective, heldout = cached["objective"], cached["heldout"]
     lad, pid = lj.paper_gains(args.gains)
     init = lad if args.controller == "ladrc" else pid
-    if (args.controller, args.gains) not in cached:
-        cached[(args.controller, args.gains)] = (
-            parameterization(init),
-            stability_limit(objective) if args.controller == "ladrc" else None)
-    param, limit = cached[(args.controller, args.gains)]
-    start = check_start(param, limit, init, args.on_unstable)
+    def setup(kind, gains):
+        if (kind, args.gains) not in cached:
+            cached[(kind, args.gains)] = (parameterization(gains),
+                                          default_limit(objective, kind))
+        return cached[(kind, args.gains)]
+
+    def feasible_start(kind, gains, param, limit):
+        try:
+            return check_start(param, limit, gains, args.on_unstable)
+        except ConstraintError as e:
+            raise UsageError(f"{kind}: {e}") from None
+
+    param, limit = setup(args.controller, init)
+    start = feasible_start(args.controller, init, param, limit)
     start = type(start)(*(jnp.asarray(f) for f in start))
     meta = {"controller": args.controller, "scenarios": list(objective.names), "lr": args.lr,
             "seed": args.seed, "gains": args.gains, "on_unstable": args.on_unstable,
@@ -194,7 +232,10 @@ def run(args) -> int:
     if args.baseline != "none":
         search = random_search if args.baseline == "random" else grid_search
         kw = {"seed": args.seed} if args.baseline == "random" else {}
-        base = search(objective, param, float(hist.rollouts[-1]), start=start, limit=limit,
+        # with loop constraints feasible designs are rare in the full box (about 1 in 4000
+        # log-uniform draws; 1 in 10 within x/÷ 1.5 of the start): search that box instead
+        sparam = param.around(start, SEARCH_FACTOR) if hasattr(limit, "constraints") else param
+        base = search(objective, sparam, float(hist.rollouts[-1]), start=start, limit=limit,
                       **kw)
 
     front = None
@@ -204,8 +245,15 @@ def run(args) -> int:
                              default_optimizer(args.lr), mode=hist.mode, limit=limit,
                              rollouts_per_grad=hist.rollouts_per_grad)
 
+    pid_run = _compare_pid(args, objective, setup, feasible_start, pid) if (
+        args.compare_pid and args.controller == "ladrc") else None
+
     initial_side = _side(objective, param, start)
     final_side = _side(objective, param, final)
+    sim = dict(dt=objective.config.dt, eso=objective.config.eso,
+               integrator=objective.config.integrator)
+    design = {"paper": rp.design_summary(arm, init, **sim),
+              "final": rp.design_summary(arm, final, **sim)}
     h0, h1 = heldout.breakdown(start)["objective"], heldout.breakdown(final)["objective"]
     worst = int(np.argmax([initial_side["scenarios"][n]["objective"] for n in objective.names]))
 
@@ -230,11 +278,14 @@ def run(args) -> int:
                     "initial": h0, "final": h1, "drop": _drop(h0, h1)},
         "baseline": None if base is None else {
             "method": base.method, "best_objective": base.best_objective,
+            "box": None if sparam is param else {"around_start_factor": SEARCH_FACTOR,
+                                                 "lower": sparam.lower.tolist(),
+                                                 "upper": sparam.upper.tolist()},
             "best_gains": param.gains_dict(base.best_gains),
             "rollouts": float(base.rollouts[-1]) if len(base.rollouts) else 0.0,
             "budget": base.budget, "candidates": int(len(base.objective)),
             "discarded_unstable": base.discarded,
-            "gradient_better": bool(hist.final_objective < base.best_objective)},
+            "gradient_better": bool(final_side["objective"] < base.best_objective)},
         "rollouts_to_match_baseline": None if base is None
         else rollouts_to_reach(hist, base.best_objective),
         "rollouts": float(hist.rollouts[-1]),
@@ -256,10 +307,17 @@ def run(args) -> int:
             "effort_rms_Nm": front.effort_rms_Nm.tolist(),
             "objective": front.objective.tolist(),
             "gains": {k: np.asarray(v).tolist() for k, v in front.gains._asdict().items()}},
-        "stability": None if limit is None else {
+        "stability": None if limit is None or hasattr(limit, "constraints") else {
             "rho_max": limit.rho_max, "eso": limit.eso,
             "initial_radius": limit.report(start).radius.tolist(),
             "final_radius": limit.report(final).radius.tolist()},
+        "constraints": None if not hasattr(limit, "constraints") else {
+            **limit.constraints.as_dict(), "rho_max": limit.rho_max,
+            "tuning_envelope_points": int(len(limit.b)),
+            "initial": _constraint_side(limit, start), "final": _constraint_side(limit, final)},
+        "design": design,
+        "headline": _headline(design),
+        "pid": pid_run,
         "config": {"scenarios": list(objective.names), "weights": objective.weights._asdict(),
                    "objective": dataclasses.asdict(objective.config),
                    "plan": objective.plan._asdict(), "n_steps": objective.n_steps,
@@ -279,11 +337,56 @@ def run(args) -> int:
     return 0
 
 
+def _constraint_side(limit, gains) -> dict:
+    rep = limit.report(gains)
+    return {"feasible": rep.feasible, "worst": {k: v.tolist() for k, v in rep.values.items()},
+            "slack": {k: v.tolist() for k, v in rep.slack.items()}}
+
+
+def _headline(design: dict) -> str:
+    """Payload-case tracking (mm) and worst phase margin / Ms, paper gains -> tuned."""
+    def part(d):
+        m = d["margins"].values()
+        pm = [x["phase_margin_deg"] for x in m]
+        ms = [x["ms"] for x in m]
+        rms = d["paper_scenarios"]["payload"]["rms_mm"]
+        pm_s = "unstable" if None in pm else f"{min(pm):.1f} deg"
+        ms_s = "—" if None in ms else f"{max(ms):.2f}"
+        rms_s = "diverged" if rms is None else f"{rms:.3f} mm"
+        return f"payload RMS {rms_s}, worst PM {pm_s}, worst Ms {ms_s}"
+
+    return f"paper gains: {part(design['paper'])}; tuned: {part(design['final'])}"
+
+
+def _compare_pid(args, objective, setup, feasible_start, pid_gains) -> dict:
+    """Tune PID from the paper's gains on the same objective, constraints and budget."""
+    from tuning.fit import default_optimizer, fit
+    from tuning.report import design_summary
+
+    param, limit = setup("pid", pid_gains)
+    try:
+        start = feasible_start("pid", pid_gains, param, limit)
+    except Exception as e:  # noqa: BLE001 - reported, the LADRC run stands
+        return {"error": str(e)}
+    hist = fit(objective, start, default_optimizer(args.lr), args.iterations, param=param,
+               mode=args.mode, limit=limit, on_unstable="refuse")
+    final = hist.final_gains
+    c = objective.config
+    return {"final": _side(objective, param, final),
+            "design": design_summary(objective.arm, final, dt=c.dt, eso=c.eso,
+                                     integrator=c.integrator),
+            "constraints": None if not hasattr(limit, "constraints")
+            else _constraint_side(limit, final),
+            "iterations": hist.iterations, "rollouts": float(hist.rollouts[-1])}
+
+
 def _fmt(x, spec=".4g"):
     return "n/a" if x is None else format(x, spec)
 
 
 def _summary(r: dict, out: Path) -> str:
+    from tuning import report as rp
+
     lines = [f"controller {r['controller']}: objective {_fmt(r['initial']['objective'])} ->"
              f" {_fmt(r['final']['objective'])} (drop {_fmt(r['objective_drop'], '.1%')})"
              f" in {r['iterations']} iterations, {_fmt(r['rollouts'], '.0f')} rollouts",
@@ -294,6 +397,14 @@ def _summary(r: dict, out: Path) -> str:
         lines.append(f"{b['method']} search, same budget: best {_fmt(b['best_objective'])}"
                      f" ({b['candidates']} candidates); gradient matched it after"
                      f" {_fmt(r['rollouts_to_match_baseline'], '.0f')} rollouts")
+    lines.append(r["headline"])
+    lines += rp.design_lines("paper gains", r["design"]["paper"])
+    lines += rp.design_lines(f"tuned {r['controller']}", r["design"]["final"])
+    if r.get("pid"):
+        p = r["pid"]
+        lines += ([f"tuned PID: {p['error']}"] if "error" in p else
+                  [f"tuned PID objective {_fmt(p['final']['objective'])}"]
+                  + rp.design_lines("tuned PID", p["design"]))
     g = r["final"]["gains"]
     lines.append("final gains: " + ", ".join(f"{k}={np.round(v, 3).tolist()}"
                                               for k, v in g.items() if k not in ("alpha", "tf")))

@@ -20,9 +20,13 @@ Because forward mode is also the more accurate one in float32 (reverse-mode adjo
 over thousands of steps lose digits), auto keeps forward mode unless reverse mode is faster by
 more than ``AUTO_REVERSE_MARGIN``.
 
-Rollout accounting: one objective value costs S rollouts (S scenarios); one gradient costs
-S * (measured gradient time / measured value time) rollouts. ``History.rollouts`` is the
-cumulative count, so a search baseline can be given the same budget.
+Rollout accounting: one objective value costs S rollouts (S scenarios); one gradient costs a
+fixed, documented number of rollouts per mode (``gradient_cost``): S (1 + n) in forward mode
+(n free coordinates: one primal and n tangents; measured 6.5-7.3 x the value for n = 6 on 2
+cores) and 4 S in reverse mode (measured 3.7-4.3 x). ``History.rollouts`` is the cumulative
+count, so a search baseline can be given the same budget, and two identical runs count the
+same (``measure_costs`` still times both modes for ``mode="auto"``; the loop-margin
+evaluations of constrained tuning are not counted: they cost well under one rollout).
 
 Checkpoints: with ``checkpoint=path`` the complete loop state (theta, objective, gradient,
 optimiser state, step scale, history) is saved atomically every ``checkpoint_every``
@@ -49,8 +53,8 @@ from tuning.parameterization import (
     Parameterization,
     StabilityLimit,
     check_start,
+    default_limit,
     parameterization,
-    stability_limit,
 )
 
 MODES = ("auto", "forward", "reverse")
@@ -159,7 +163,7 @@ def _value_and_grad_fn(objective, param, mode: str):
 
 def _radius_fn(param: Parameterization, limit: StabilityLimit | None):
     def radius(theta):
-        if limit is None or param.kind != "ladrc":
+        if limit is None or param.kind not in limit.kinds:
             return jnp.zeros((), theta.dtype)
         return jnp.max(limit.radius(param.to_gains(theta))).astype(theta.dtype)
     return radius
@@ -237,6 +241,18 @@ def measure_costs(objective: Objective, param: Parameterization, theta, weights=
     out["rollouts_per_value"] = float(s)
     out["rollouts_per_grad"] = {m: s * out[m] / out["value"] for m in modes}
     return out
+
+
+REVERSE_COST = 4.0  # rollouts per scenario of one reverse-mode gradient
+
+
+def gradient_cost(mode: str, n_free: int, n_scenarios: int) -> float:
+    """Rollouts charged for one gradient (module docstring): S (1 + n) forward, 4 S reverse."""
+    if mode == "forward":
+        return float(n_scenarios * (1 + n_free))
+    if mode == "reverse":
+        return float(n_scenarios * REVERSE_COST)
+    raise ValueError(f"mode={mode!r} is not allowed; choose 'forward' or 'reverse'")
 
 
 def choose_mode(costs: dict) -> str:
@@ -337,17 +353,15 @@ def _run(objective: Objective, param: Parameterization, theta0, weights_batched,
         rollouts_per_grad = float(saved_meta["rollouts_per_grad"])
     if mode not in MODES:
         raise ValueError(f"mode={mode!r} is not allowed; choose one of {MODES}")
-    if mode == "auto" or rollouts_per_grad is None:
-        modes = ("forward", "reverse") if mode == "auto" else (mode,)
+    if mode == "auto":
         first = jax.tree_util.tree_map(lambda x: x[0], w)
-        costs = measure_costs(objective, param, theta0[:1], first, modes, limit)
-        if mode == "auto":
-            mode = choose_mode(costs)
-        if rollouts_per_grad is None:
-            rollouts_per_grad = costs["rollouts_per_grad"][mode]
+        mode = choose_mode(measure_costs(objective, param, theta0[:1], first,
+                                         ("forward", "reverse"), limit))
+    if rollouts_per_grad is None:
+        rollouts_per_grad = gradient_cost(mode, param.n, objective.n_scenarios)
     rollouts_per_grad = float(rollouts_per_grad)
     evaluate = _compile_eval(objective, param, mode, limit)
-    rho_max = limit.rho_max if (limit is not None and param.kind == "ladrc") else np.inf
+    rho_max = limit.rho_max if (limit is not None and param.kind in limit.kinds) else np.inf
 
     def propose(theta, grad, opt_state, scale):
         upd, new_state = jax.vmap(optimizer.update)(grad, opt_state, theta)
@@ -456,11 +470,12 @@ def fit(objective: Objective, init, optimizer=None, steps: int = 200, *,
     param : a ``Parameterization``; default ``parameterization(init, freeze, bounds)``.
     mode : "auto", "forward" or "reverse".
     weights : ``Weights`` overriding the objective's.
-    limit : ``StabilityLimit``, "auto" (``stability_limit(objective)`` for LADRC on an
+    limit : ``StabilityLimit``, "auto" (``parameterization.default_limit``: the objective's
+        loop constraints if it has them, else ``stability_limit(objective)`` for LADRC on an
         ``Objective``; none for PID or a custom objective) or None.
     on_unstable : a start outside the stability region is "refuse"d (ValueError) or
         "project"ed back (``parameterization.project_stable``).
-    rollouts_per_grad : cost of a gradient in rollouts; measured when None.
+    rollouts_per_grad : cost of a gradient in rollouts; ``gradient_cost`` when None.
     checkpoint : path of the checkpoint file (None: no checkpoints).
     checkpoint_every : save every this many iterations.
     resume : continue from ``checkpoint``.
@@ -483,8 +498,7 @@ def fit(objective: Objective, init, optimizer=None, steps: int = 200, *,
         if limit != "auto":
             raise ValueError(f"limit={limit!r} is not allowed; give 'auto', None or a"
                              " StabilityLimit")
-        limit = (stability_limit(objective)
-                 if param.kind == "ladrc" and hasattr(objective, "plant_arms") else None)
+        limit = default_limit(objective, param.kind)
     init = check_start(param, limit, init, on_unstable)
     weights = objective.weights if weights is None else weights
     theta0 = param.from_gains(init)[None]

@@ -279,6 +279,8 @@ class Objective:
     weights : default ``Weights``.
     config : ``ObjectiveConfig``.
     plan : the ``OctagonPlan`` of the reference.
+    constraint : ``tuning.constraints.MarginLimit`` or None: loop-margin constraints whose
+        barrier is added to the value (``make_objective(constraints=...)``).
     """
 
     arm: lj.ArmParams
@@ -288,6 +290,7 @@ class Objective:
     weights: Weights
     config: ObjectiveConfig
     plan: lj.OctagonPlan
+    constraint: Any = None
 
     @property
     def n_scenarios(self) -> int:
@@ -324,8 +327,14 @@ class Objective:
         n = per_scenario.shape[-1]
         return tau * (jax.nn.logsumexp(per_scenario / tau, axis=-1) - jnp.log(n))
 
-    def __call__(self, gains, weights: Weights | None = None, remat: bool = False):
-        return self.reduce(self.per_scenario(self.terms(gains, remat), weights))
+    def __call__(self, gains, weights: Weights | None = None, remat: bool = False,
+                 barrier: bool = True):
+        """The objective; with loop constraints (``constraint``, a
+        ``tuning.constraints.MarginLimit``) plus their barrier unless ``barrier=False``."""
+        j = self.reduce(self.per_scenario(self.terms(gains, remat), weights))
+        if barrier and self.constraint is not None:
+            j = j + self.constraint.barrier(gains)
+        return j
 
     def breakdown(self, gains, weights: Weights | None = None) -> dict:
         """Concrete per-scenario figures (floats): J_s, weighted terms and RMS values.
@@ -412,7 +421,7 @@ def make_objective(arm: lj.ArmParams | None = None, scenarios: Sequence = DEFAUL
                    plan: lj.OctagonPlan = TUNING_PLAN, weights: Weights = Weights(),
                    config: ObjectiveConfig = ObjectiveConfig(), seed: int = 0,
                    noise_std: float = DEFAULT_NOISE_STD, u_max=DEFAULT_U_MAX,
-                   reference: lj.Reference | None = None) -> Objective:
+                   reference: lj.Reference | None = None, constraints=None) -> Objective:
     """Build the tuning objective (module docstring for the terms and defaults).
 
     Parameters
@@ -426,6 +435,9 @@ def make_objective(arm: lj.ArmParams | None = None, scenarios: Sequence = DEFAUL
     noise_std : angle noise std (rad) added where a scenario has none.
     u_max : (2,) smooth torque limit (N m) added where a scenario has none.
     reference : precomputed reference for ``plan`` (computed when omitted).
+    constraints : ``tuning.constraints.Constraints`` over the operating envelope (minimum
+        phase margin, maximum Ms, ...; ``Constraints()`` gives 45 deg and 2.0), enforced by
+        the barrier method of ``tuning.constraints``; None for none.
     """
     arm = lj.ArmParams() if arm is None else arm
     lj.check_arm(arm)
@@ -435,8 +447,13 @@ def make_objective(arm: lj.ArmParams | None = None, scenarios: Sequence = DEFAUL
                                    u_max=u_max)
     if reference is None:
         reference = lj.octagon_reference(arm, dt=config.dt, plan=plan)
-    return Objective(lj.as_arrays(arm), reference, lj.stack_scenarios(scens), names,
-                     Weights(*(float(w) for w in weights)), config, plan)
+    obj = Objective(lj.as_arrays(arm), reference, lj.stack_scenarios(scens), names,
+                    Weights(*(float(w) for w in weights)), config, plan)
+    if constraints is not None:
+        from tuning.constraints import margin_limit
+
+        obj = dataclasses.replace(obj, constraint=margin_limit(obj, constraints))
+    return obj
 
 
 def make_heldout(objective: Objective, seed: int = 1000) -> Objective:

@@ -225,6 +225,17 @@ class Parameterization:
         mesh = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, self.n)
         return self.theta_from_log(mesh)
 
+    def around(self, gains, factor: float) -> "Parameterization":
+        """The same map with the box narrowed to [g / factor, g * factor] around ``gains``
+        (natural coordinates; wo/wc kept >= 1), intersected with this box. Used to give a
+        random search a region where feasible designs are not vanishingly rare."""
+        nat = natural(gains)
+        lower = np.maximum(self.lower, nat / factor)
+        upper = np.minimum(self.upper, nat * factor)
+        if self.kind == "ladrc":
+            lower[1] = np.maximum(lower[1], 1.0)
+        return dataclasses.replace(self, lower=lower, upper=np.maximum(upper, lower))
+
     def gains_dict(self, gains) -> dict:
         """Plain dict of (2,) lists for reports (``alpha`` / ``tf`` included)."""
         return {k: np.asarray(v, float).tolist() for k, v in gains._asdict().items()}
@@ -304,6 +315,7 @@ class StabilityLimit:
     eso: str = "zoh"
     plant: str = "exact"
     rho_max: float = DEFAULT_RHO_MAX
+    kinds: tuple = ("ladrc",)  # controllers the limit applies to
 
     def radius(self, gains):
         """(2,) worst-case spectral radius per joint over ``arms``."""
@@ -329,6 +341,18 @@ def stability_limit(objective, rho_max: float | None = None) -> StabilityLimit:
     c = objective.config
     rho_max = DEFAULT_RHO_MAX if rho_max is None else float(rho_max)
     return StabilityLimit(tuple(arms), float(c.dt), c.eso, _PLANT_OF[c.integrator], rho_max)
+
+
+def default_limit(objective, kind: str):
+    """The limit ``fit`` uses with ``limit="auto"``: the objective's loop constraints
+    (``tuning.constraints.MarginLimit``) when it has them, else the stability limit for LADRC
+    on an ``Objective``, else None."""
+    constraint = getattr(objective, "constraint", None)
+    if constraint is not None:
+        return constraint
+    if kind == "ladrc" and hasattr(objective, "plant_arms"):
+        return stability_limit(objective)
+    return None
 
 
 def _anchor(param: Parameterization, limit: StabilityLimit, gains) -> np.ndarray:
@@ -389,6 +413,10 @@ def check_start(param: Parameterization, limit: StabilityLimit | None, gains,
     ----------
     on_unstable : "refuse" (ValueError with the radii) or "project" (``project_stable``).
 
+    With loop constraints (a ``tuning.constraints.MarginLimit``) an infeasible start is moved
+    into the feasible set by ``tuning.constraints.restore`` (``ConstraintError`` if no
+    feasible design is found).
+
     Returns
     -------
     The (possibly projected) gains.
@@ -397,8 +425,12 @@ def check_start(param: Parameterization, limit: StabilityLimit | None, gains,
         raise ValueError(f"on_unstable={on_unstable!r} is not allowed; choose 'refuse' or"
                          " 'project'")
     param.check_box(gains)
-    if limit is None or param.kind != "ladrc":
+    if limit is None or param.kind not in limit.kinds:
         return gains
+    if hasattr(limit, "constraints"):  # loop constraints: restore feasibility (no rollouts)
+        from tuning.constraints import restore
+
+        return restore(param, limit, gains)
     rep = limit.report(gains)
     if rep.stable:
         return gains

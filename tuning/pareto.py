@@ -18,7 +18,7 @@ import numpy as np
 
 from tuning.fit import History, _history, _run, default_optimizer
 from tuning.objective import Objective, Weights, _terms_jit
-from tuning.parameterization import check_start, parameterization, stability_limit
+from tuning.parameterization import check_start, default_limit, parameterization
 
 
 class ParetoFront(NamedTuple):
@@ -75,8 +75,7 @@ def pareto_front(objective: Objective, init, scales, steps: int = 200, optimizer
     optimizer = default_optimizer() if optimizer is None else optimizer
     param = parameterization(init, freeze, bounds) if param is None else param
     if isinstance(limit, str):
-        limit = (stability_limit(objective)
-                 if param.kind == "ladrc" and hasattr(objective, "plant_arms") else None)
+        limit = default_limit(objective, param.kind)
     init = check_start(param, limit, init, on_unstable)
     base = objective.weights
     k = len(scales)

@@ -118,3 +118,91 @@ def write_figures(out: Path, figures: dict) -> list:
 def write_report(out: Path, report: dict) -> Path:
     """Write ``report`` as ``out/report.json`` (strict JSON, atomically)."""
     return write_json(Path(out) / "report.json", report)
+
+
+# ------------------------------------------------------------------------------------------
+# what an engineer reads: margins over the envelope and tracking in the paper's scenarios
+
+PAPER_SCENARIOS = ("nominal", "payload", "corner_steps", "edge_steps")
+_MARGIN_KEYS = ("phase_margin_deg", "ms", "gain_margin_up_db", "gain_margin_down_db",
+                "delay_margin_s", "noise_to_torque")
+_DESIGN_CACHE: dict = {}
+
+
+def _envelope_fn(arm, dt, eso, plant):
+    """jit(gains -> envelope_margins) on the analysis envelope, kept per setting."""
+    import jax
+
+    from ladrc_jax import margins as mg
+
+    key = (tuple(np.ravel(np.concatenate([np.ravel(np.asarray(x, float)) for x in arm]))),
+           float(dt), eso, plant)
+    if key not in _DESIGN_CACHE:
+        env = mg.envelope(arm)
+        _DESIGN_CACHE.clear()
+        _DESIGN_CACHE[key] = (env, jax.jit(lambda g: mg.envelope_margins(g, env, dt, eso,
+                                                                          plant)))
+    return _DESIGN_CACHE[key]
+
+
+def design_summary(arm, gains, *, dt: float = 1e-3, eso: str = "zoh",
+                   integrator: str = "rk4") -> dict:
+    """Worst loop margins per joint over the analysis envelope (theta2 along the default
+    octagon x payload 0 / 0.75 / 1.5 kg, ``ladrc_jax.margins``), tracking in the paper's four
+    scenarios (default plan, no noise: as ``ladrc-jax demo``) in mm, and wo/wc.
+
+    Returns
+    -------
+    {"margins": {"joint1": {...}, "joint2": {...}}, "paper_scenarios": {name: {"rms_mm",
+    "max_mm", "torque_rms_Nm", "diverged"}}, "wo_over_wc": [..] or None}
+    """
+    import ladrc_jax as lj
+    from ladrc_jax import margins as mg
+
+    plant = {"rk4": "exact", "euler": "euler", "semi_implicit": "semi_implicit"}[integrator]
+    g = lj.as_arrays(type(gains)(*(np.asarray(f, float) for f in gains)))
+    env, fn = _envelope_fn(arm, dt, eso, plant)
+    worst = mg.worst_case(fn(g))
+    margins = {}
+    for j in range(2):
+        stable = bool(worst["stable"][j])
+        row = {"stable": stable}
+        for k in _MARGIN_KEYS:
+            v = float(worst[k][j])
+            row[k] = v if stable and np.isfinite(v) else None
+        pi, ti = worst["argworst"]["phase_margin_deg"][j]
+        row["worst_phase_margin_at"] = {"payload_kg": float(env.payload[pi]),
+                                        "theta2_rad": float(env.theta2[ti])}
+        margins[f"joint{j + 1}"] = row
+    ref = lj.octagon_reference(arm, dt=dt)
+    paper = {}
+    for name in PAPER_SCENARIOS:
+        m = lj.tracking_metrics(lj.simulate(arm, g, ref, lj.scenario(name), dt=dt,
+                                            integrator=integrator, eso=eso))
+        div = bool(m["diverged"])
+        paper[name] = {"rms_mm": None if div else 1e3 * m["rms_error_m"],
+                       "max_mm": None if div else 1e3 * m["max_error_m"],
+                       "torque_rms_Nm": None if div else m["rms_torque_Nm"], "diverged": div}
+    ratio = (np.asarray(g.wo) / np.asarray(g.wc)).tolist() if isinstance(
+        g, lj.LADRCGains) else None
+    return {"margins": margins, "paper_scenarios": paper, "wo_over_wc": ratio}
+
+
+def design_lines(label: str, d: dict) -> list:
+    """Printed summary of ``design_summary``: tracking per paper scenario, worst margins."""
+    def f(x, spec):
+        return "—" if x is None else format(x, spec)
+
+    track = ", ".join(f"{n} {f(v['rms_mm'], '.3f')}/{f(v['max_mm'], '.2f')}"
+                      for n, v in d["paper_scenarios"].items())
+    lines = [f"{label}: tracking RMS/max (mm) {track}"]
+    for j, m in d["margins"].items():
+        dm = None if m["delay_margin_s"] is None else 1e3 * m["delay_margin_s"]
+        lines.append(f"  {j}: PM {f(m['phase_margin_deg'], '.1f')} deg, Ms"
+                     f" {f(m['ms'], '.2f')}, GM {f(m['gain_margin_up_db'], '.1f')} /"
+                     f" {f(m['gain_margin_down_db'], '.1f')} dB, delay margin"
+                     f" {f(dm, '.2f')}"
+                     f" ms, noise->torque {f(m['noise_to_torque'], '.0f')} N m/rad")
+    if d["wo_over_wc"] is not None:
+        lines.append("  wo/wc " + ", ".join(f"{r:.1f}" for r in d["wo_over_wc"]))
+    return lines

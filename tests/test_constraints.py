@@ -1,0 +1,114 @@
+"""Loop-margin constraints: conservative surrogates, barrier, restoration, hard acceptance."""
+
+import jax
+import numpy as np
+import pytest
+
+import ladrc_jax as lj
+from ladrc_jax import margins as mg
+from tuning.constraints import ConstraintError, Constraints, margin_limit, restore
+from tuning.fit import fit
+from tuning.objective import ObjectiveConfig, make_objective
+from tuning.parameterization import parameterization
+
+PLAN = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
+LAD, PID = lj.paper_gains("simulation")
+
+
+@pytest.fixture(scope="module")
+def setup():
+    obj = make_objective(lj.ArmParams(), ("nominal@1.5", "corner_steps"), plan=PLAN,
+                         config=ObjectiveConfig(integrator="euler"), constraints=Constraints())
+    param = parameterization(LAD)
+    start = restore(param, obj.constraint, LAD)
+    return obj, param, start
+
+
+def _exact(limit, gains):
+    """Exact worst PM and Ms per joint at the limit's envelope points."""
+    pm, ms = [], []
+    for j in range(2):
+        m = jax.vmap(lambda b, j=j: mg.joint_margins(gains, j, b, limit.dt, limit.eso,
+                                                     limit.plant))(limit.b[:, j])
+        pm.append(float(np.min(m.phase_margin_deg)))
+        ms.append(float(np.max(m.ms)))
+    return np.array(pm), np.array(ms)
+
+
+def test_table1_violates_the_default_constraints_and_the_limit_refuses_it(setup):
+    obj, _, _ = setup
+    lim = obj.constraint
+    pm, ms = _exact(lim, LAD)
+    assert np.all(pm < 40) and np.all(ms < 2)  # Table 1: PM 33.8 / 35.3 deg, Ms 1.76 / 1.68
+    rep = lim.report(LAD)
+    assert not rep.feasible and np.all(rep.slack["min_phase_margin_deg"] < 0)
+    assert np.all(np.asarray(lim.radius(LAD)) > lim.rho_max)
+    assert not np.isfinite(float(lim.barrier(LAD)))
+    assert not np.isfinite(float(obj(LAD))) and np.isfinite(float(obj(LAD, barrier=False)))
+
+
+def test_surrogates_never_flatter(setup):
+    obj, _, start = setup
+    lim = obj.constraint
+    pm, ms = _exact(lim, start)
+    rep = lim.report(start)
+    assert np.all(rep.values["min_phase_margin_deg"] <= pm + 1e-9)
+    assert np.all(rep.values["min_phase_margin_deg"] >= pm - 0.5 * np.log(len(lim.b)) - 1e-9)
+    assert np.all(rep.values["max_ms"] >= ms - 1e-9)
+    assert np.all(rep.values["max_ms"] <= ms + 0.01 * np.log(len(lim.b)) + 1e-9)
+
+
+def test_restored_start_is_feasible_with_a_finite_barrier(setup):
+    obj, _, start = setup
+    lim = obj.constraint
+    pm, ms = _exact(lim, start)
+    assert np.all(pm >= 45.0) and np.all(ms <= 2.0)
+    assert lim.report(start).feasible
+    assert np.all(np.asarray(lim.radius(start)) < 1.0)
+    b = float(lim.barrier(start))
+    assert 0.0 <= b < np.inf
+    assert float(obj(start)) == pytest.approx(float(obj(start, barrier=False)) + b, rel=1e-9)
+
+
+def test_barrier_vanishes_deep_inside():
+    obj = make_objective(lj.ArmParams(), ("nominal",), plan=PLAN,
+                         config=ObjectiveConfig(integrator="euler"),
+                         constraints=Constraints(min_phase_margin_deg=5.0, max_ms=20.0))
+    g = restore(parameterization(LAD), obj.constraint, LAD)
+    assert g is LAD  # Table 1 already meets these
+    assert float(obj.constraint.barrier(LAD)) == 0.0
+
+
+def test_every_accepted_iterate_is_feasible(setup):
+    obj, param, start = setup
+    h = fit(obj, start, steps=6, param=param, mode="forward", rollouts_per_grad=1.0)
+    for i in np.nonzero(h.accepted)[0]:
+        g = h.at(i)
+        pm, ms = _exact(obj.constraint, g)
+        assert np.all(pm >= 45.0) and np.all(ms <= 2.0), i
+    assert np.all(np.isfinite(h.objective))
+
+
+def test_impossible_constraints_name_the_constraint_and_the_best_value():
+    obj = make_objective(lj.ArmParams(), ("nominal",), plan=PLAN,
+                         config=ObjectiveConfig(integrator="euler"),
+                         constraints=Constraints(min_phase_margin_deg=89.0))
+    with pytest.raises(ConstraintError, match=r"min_phase_margin_deg=89.0 .*best value"):
+        restore(parameterization(LAD), obj.constraint, LAD, steps=30)
+
+
+def test_constraints_validate_their_fields():
+    with pytest.raises(ValueError, match="Constraints.max_ms"):
+        Constraints(max_ms=0.5)
+    with pytest.raises(ValueError, match="Constraints.b_uncertainty"):
+        Constraints(b_uncertainty=0.5)
+
+
+def test_robust_mode_checks_scaled_gains(setup):
+    obj, _, _ = setup
+    robust = margin_limit(obj, Constraints(b_uncertainty=1.5))
+    assert len(robust.b) == 3 * len(obj.constraint.b)
+    np.testing.assert_allclose(robust.b[len(obj.constraint.b):2 * len(obj.constraint.b)],
+                               obj.constraint.b)
+    assert np.all(robust.report(LAD).values["max_ms"] >= obj.constraint.report(
+        LAD).values["max_ms"] - 1e-9)

@@ -1,0 +1,297 @@
+"""Loop-margin constraints over an operating envelope, for tuning that a control engineer
+would deploy.
+
+A ``Constraints`` spec (minimum phase margin, maximum peak sensitivity Ms, optional minimum
+upper / lower gain margins and maximum sensor-noise -> torque gain) is bound to an objective's
+operating envelope as a ``MarginLimit``: every joint's discrete loop
+(``ladrc_jax.margins``) at theta2 samples along the tuning reference x payloads from 0 to the
+largest of the scenario set, each true input gain b optionally scaled by a b/b0 uncertainty
+range (``b_scale``, robust mode).
+
+Per joint and constraint, the worst case over the envelope is a smooth surrogate that never
+flatters: a soft minimum ``-tau log sum exp(-x / tau)`` (<= the true minimum) of the phase
+and gain margins, and a soft maximum (>= the true maximum) of Ms and the noise gain. Each is
+turned into a normalised slack
+
+    s = (value - limit) / scale  (lower limits),   s = (limit - value) / scale  (upper),
+
+positive when the constraint holds (``SCALES``: 5 deg, 0.2 in Ms, 1 dB, 10 % of the noise
+limit). A closed loop that is unstable at any envelope point has slack -1.
+
+How the constraints are enforced (an interior-point method in three parts):
+
+1. **Feasible start.** ``restore`` moves an infeasible start into the feasible set by
+   minimising the squared violations sum relu(0.1 - s)^2 with the same optimiser and
+   accept/reject rule as ``tuning.fit`` (margins only: no rollouts). If it cannot, a
+   ``ConstraintError`` names the constraint and the best value reached.
+2. **Barrier.** The objective gets ``weight * sum b(s)``, with b(s) = -log s + s - 1 for
+   0 < s < 1, 0 for s >= 1 and +inf for s <= 0: zero deep inside, C^1 at s = 1, infinite at
+   the boundary. Its gradient keeps the optimiser off the boundary while the tracking terms
+   push towards it.
+3. **Hard acceptance.** ``MarginLimit`` is a drop-in ``StabilityLimit``: its ``radius`` is the
+   spectral radius where every constraint holds and ``rho_max (1 + violation)`` where one
+   does not, so the fit's accept rule, the search baselines' screening and ``check_start``
+   refuse every infeasible point. The final gains therefore satisfy every constraint on the
+   tuning envelope (by the surrogates, conservatively).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ladrc_jax import margins as mg
+from ladrc_jax.params import check_range
+from tuning.parameterization import StabilityLimit
+
+# constraint name -> (Margins field, "min" / "max", slack scale)
+CONSTRAINTS = {
+    "min_phase_margin_deg": ("phase_margin_deg", "min", 5.0),
+    "max_ms": ("ms", "max", 0.2),
+    "min_gain_margin_up_db": ("gain_margin_up_db", "min", 1.0),
+    "min_gain_margin_down_db": ("gain_margin_down_db", "min", 1.0),  # of |GM_down| (dB)
+    "max_noise_to_torque": ("noise_to_torque", "max", None),  # scale: 10 % of the limit
+}
+TAU = {"phase_margin_deg": 0.5, "ms": 0.01, "gain_margin_up_db": 0.1,
+       "gain_margin_down_db": 0.1, "noise_to_torque": None}  # None: 1 % of the limit
+_CAP = {"phase_margin_deg": 180.0, "gain_margin_up_db": 60.0, "gain_margin_down_db": 60.0}
+RESTORE_TARGET = 0.1  # slack the feasibility restoration aims for
+
+
+class ConstraintError(ValueError):
+    """No design within the bounds meets a constraint (the CLI exits 2 with it)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Constraints:
+    """Loop-margin requirements over the operating envelope (None: not required).
+
+    Attributes
+    ----------
+    min_phase_margin_deg : phase margin of every joint's loop at every point (deg); 45.
+    max_ms : peak sensitivity max |S| (1/Ms is the distance of L from -1); 2.0.
+    min_gain_margin_up_db : upper gain margin (dB): tolerated rise of b over its value.
+    min_gain_margin_down_db : size of the lower gain margin (dB, positive number): tolerated
+        fall of b (the LADRC loop is conditionally stable).
+    max_noise_to_torque : RMS torque per RMS of white sensor noise (N m per rad).
+    b_uncertainty : robust mode: every envelope b is also checked at b / r and b r (r >= 1).
+    barrier_weight : weight of the log barrier in the objective (units of the objective).
+    """
+
+    min_phase_margin_deg: float | None = 45.0
+    max_ms: float | None = 2.0
+    min_gain_margin_up_db: float | None = None
+    min_gain_margin_down_db: float | None = None
+    max_noise_to_torque: float | None = None
+    b_uncertainty: float = 1.0
+    barrier_weight: float = 0.1
+
+    def __post_init__(self):
+        for name in CONSTRAINTS:
+            v = getattr(self, name)
+            if v is not None:
+                lo = 1.0 if name == "max_ms" else 0.0
+                check_range(f"Constraints.{name}", v, lo, 1e12)
+        check_range("Constraints.b_uncertainty", self.b_uncertainty, 1.0, 100.0, lo_open=False)
+        check_range("Constraints.barrier_weight", self.barrier_weight, 0.0, 1e12)
+
+    @property
+    def active(self) -> tuple:
+        """Names of the constraints that are set."""
+        return tuple(n for n in CONSTRAINTS if getattr(self, n) is not None)
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+NO_CONSTRAINTS = Constraints(None, None)
+
+
+class MarginReport(NamedTuple):
+    """Worst-case surrogate values and slacks of a design (numpy).
+
+    Attributes
+    ----------
+    values : {constraint name: (2,) worst value per joint}.
+    slack : {constraint name: (2,) normalised slack; > 0 holds}.
+    stable : (2,) bool, stable at every envelope point.
+    feasible : bool.
+    """
+
+    values: dict
+    slack: dict
+    stable: np.ndarray
+    feasible: bool
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MarginLimit(StabilityLimit):
+    """A ``StabilityLimit`` that also enforces ``Constraints`` (module docstring).
+
+    Attributes (besides those of ``StabilityLimit``)
+    ----------
+    constraints : the spec.
+    b : (m, 2) true input gains of the envelope points (b_scale applied), per joint.
+    kinds : controllers it applies to (LADRC and PID: the margins exist for both).
+    """
+
+    constraints: Constraints = Constraints()
+    b: Any = None
+    kinds: tuple = ("ladrc", "pid")
+
+    def _margins(self, gains) -> mg.Margins:
+        b = jnp.asarray(self.b, jnp.result_type(float))
+
+        def at(bj, j):
+            return mg.joint_margins(gains, j, bj, self.dt, self.eso, self.plant)
+
+        per = [jax.vmap(lambda bj, j=j: at(bj, j))(b[:, j]) for j in range(2)]
+        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs, -1), *per)  # (m, 2)
+
+    def values_and_slack(self, gains):
+        """({name: (2,) worst value}, {name: (2,) slack}, (2,) stable, (2,) spectral radius)."""
+        m = self._margins(gains)
+        stable = jnp.all(m.stable, axis=0)
+        radius = jnp.max(m.radius, axis=0)
+        values, slack = {}, {}
+        for name in self.constraints.active:
+            field, how, scale = CONSTRAINTS[name]
+            limit = float(getattr(self.constraints, name))
+            x = getattr(m, field)
+            if field == "gain_margin_down_db":
+                x = -x
+            tau = TAU[field] if TAU[field] is not None else 0.01 * limit
+            cap = _CAP.get(field, 1e12)
+            x = jnp.where(jnp.isfinite(x), x, cap)
+            x = jnp.where(jnp.isnan(x), -cap if how == "min" else cap, x)
+            if how == "min":
+                v = mg.soft_min(x, tau, axis=0)
+                s = (v - limit) / scale
+            else:
+                v = -mg.soft_min(-x, tau, axis=0)
+                s = (limit - v) / (scale if scale is not None else 0.1 * limit)
+            values[name] = v
+            slack[name] = jnp.where(stable, s, -1.0)
+        return values, slack, stable, radius
+
+    def min_slack(self, gains):
+        """(2,) smallest slack per joint (+inf with no constraint; -1 where unstable)."""
+        _, slack, stable, _ = self.values_and_slack(gains)
+        if not slack:
+            return jnp.where(stable, jnp.inf, -1.0)
+        return jnp.min(jnp.stack(list(slack.values())), axis=0)
+
+    def radius(self, gains):
+        """(2,) feasibility index: the spectral radius where the constraints hold, else
+        rho_max (1 + violation) > rho_max (module docstring)."""
+        _, slack, stable, rad = self.values_and_slack(gains)
+        s = (jnp.min(jnp.stack(list(slack.values())), axis=0) if slack
+             else jnp.where(stable, jnp.inf, -1.0))
+        viol = jnp.where(s > 0, 0.0, 1e-3 - jnp.where(s > 0, 0.0, s))
+        return jnp.where(viol > 0, self.rho_max * (1.0 + viol), rad)
+
+    def barrier(self, gains):
+        """weight * sum over joints and constraints of b(s) (module docstring); inf outside."""
+        _, slack, _, _ = self.values_and_slack(gains)
+        if not slack:
+            return jnp.zeros((), jnp.result_type(float))
+        s = jnp.stack(list(slack.values()))
+        inside = s > 0
+        safe = jnp.where(inside, jnp.minimum(s, 1.0), 1.0)
+        b = jnp.where(inside, -jnp.log(safe) + safe - 1.0, jnp.inf)
+        return self.constraints.barrier_weight * jnp.sum(b)
+
+    def violation(self, gains):
+        """Sum of relu(RESTORE_TARGET - s)^2: what ``restore`` minimises."""
+        _, slack, _, _ = self.values_and_slack(gains)
+        if not slack:
+            return jnp.zeros((), jnp.result_type(float))
+        s = jnp.stack(list(slack.values()))
+        return jnp.sum(jnp.maximum(RESTORE_TARGET - s, 0.0) ** 2)
+
+    def report(self, gains) -> MarginReport:
+        from ladrc_jax.params import as_arrays
+
+        values, slack, stable, rad = _report_jit(self, as_arrays(gains))
+        values = {k: np.asarray(v, float) for k, v in values.items()}
+        slack = {k: np.asarray(v, float) for k, v in slack.items()}
+        st = np.asarray(stable, bool)
+        feasible = bool(st.all() and all(np.all(v > 0) for v in slack.values())
+                        and np.all(np.asarray(rad) < self.rho_max))
+        return MarginReport(values, slack, st, feasible)
+
+
+# MarginLimit hashes by identity (eq=False) and carries arrays: a static jit argument
+_report_jit = jax.jit(lambda limit, gains: limit.values_and_slack(gains), static_argnums=0)
+
+
+def margin_limit(objective, constraints: Constraints, n_theta: int = 12,
+                 rho_max: float | None = None) -> MarginLimit:
+    """Bind ``constraints`` to ``objective``'s envelope: theta2 along its reference, payloads
+    0 .. the largest of its scenario set (3 values), b scaled by (1/r, 1, r) in robust mode."""
+    from tuning.parameterization import stability_limit
+
+    stab = stability_limit(objective, rho_max)
+    payloads = [float(np.asarray(a.payload)) for a in objective.plant_arms()]
+    top = max(payloads + [0.0])
+    env = mg.envelope(objective.arm, objective.reference,
+                      payloads=np.unique([0.0, 0.5 * top, top]), n_theta=n_theta)
+    b = np.asarray(env.b, float).reshape(-1, 2)
+    r = float(constraints.b_uncertainty)
+    if r > 1.0:
+        b = np.concatenate([b / r, b, b * r])
+    # stability from the margins' closed loops (state-scaled matrices, accurate to round-off):
+    # spectral radius < 1 (PID's integral pole sits within 2e-4 of 1 and is stable)
+    return MarginLimit(arms=stab.arms, dt=stab.dt, eso=stab.eso, plant=stab.plant,
+                       rho_max=1.0 if rho_max is None else float(rho_max),
+                       constraints=constraints, b=b)
+
+
+def describe_failure(limit: MarginLimit, gains) -> str:
+    """'constraint NAME: best LIMIT-side value V on joint J (required ...)' for the worst."""
+    rep = limit.report(gains)
+    if not rep.stable.all():
+        j = int(np.argmin(rep.stable)) + 1
+        return f"closed loop unstable at an envelope point on joint {j}"
+    if rep.feasible:
+        return "the best design found meets every constraint"
+    worst, where = None, None
+    for name, s in rep.slack.items():
+        j = int(np.argmin(s))
+        if worst is None or s[j] < worst[1]:
+            worst, where = (name, s[j]), j
+    name = worst[0]
+    v = float(rep.values[name][where])
+    return (f"constraint {name}={getattr(limit.constraints, name)} is not met: best value"
+            f" reached {v:.4g} on joint {where + 1}")
+
+
+def restore(param, limit: MarginLimit, gains, steps: int = 300, lr: float = 0.05):
+    """Move ``gains`` into the feasible set of ``limit`` (margins only, no rollouts).
+
+    Minimises ``limit.violation`` with ``tuning.fit`` (Adam in the parameterisation's
+    coordinates, box projection, steps that lose stability rejected) and returns the first
+    iterate that ``limit`` accepts. Raises ``ConstraintError`` (naming the constraint and
+    the best value reached) when none is found.
+    """
+    from tuning.fit import default_optimizer, fit
+    from tuning.objective import CustomObjective
+    from tuning.parameterization import StabilityLimit as _SL
+
+    if limit.report(gains).feasible:
+        return gains
+    stab = _SL(limit.arms, limit.dt, limit.eso, limit.plant)
+    if param.kind != "ladrc":
+        stab = None
+    obj = CustomObjective(lambda g, w: limit.violation(g), cost=0, names=("margins",))
+    hist = fit(obj, gains, default_optimizer(lr), steps, param=param, mode="forward",
+               limit=stab, rollouts_per_grad=0.0, on_unstable="refuse")
+    for i in range(hist.iterations + 1):
+        if limit.report(hist.at(i)).feasible:
+            return hist.at(i)
+    raise ConstraintError("no design within the bounds was found that meets the loop"
+                          f" constraints: {describe_failure(limit, hist.best_gains)}")
