@@ -16,7 +16,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def full_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("tune") / "full"
     rc = main(["tune", *TINY, "--iterations", "4", "--baseline", "random", "--pareto", "2",
-               "--pareto-iterations", "2", "--out", str(out)])
+               "--pareto-iterations", "2", "--front-designs", "4", "--out", str(out)])
     assert rc == 0
     return out, json.loads((out / "report.json").read_text())
 
@@ -28,8 +28,10 @@ def test_report_has_the_required_fields(full_run):
         assert key in r
     assert r["iterations"] == 4 and r["controller"] == "ladrc"
     assert len(r["history"]["objective"]) == 5
-    assert r["history"]["objective"][0] == r["initial"]["objective"] or np.isclose(
-        r["history"]["objective"][0], r["initial"]["objective"], rtol=1e-9)
+    # the history holds what is minimised: the objective times (1 + the constraints' barrier)
+    assert np.isclose(r["history"]["objective"][0], r["initial"]["objective"]
+                      * (1 + r["constraints"]["initial"]["barrier"]), rtol=1e-9)
+    assert r["accepted_steps"] >= 1
     for side in ("initial", "final"):
         s = r[side]
         assert set(s["gains"]) >= {"wc", "wo", "b0"}
@@ -38,7 +40,17 @@ def test_report_has_the_required_fields(full_run):
         assert m["rms_error_m"] > 0 and not m["diverged"]
         assert np.isclose(m["objective"], s["objective"], rtol=1e-9)  # one scenario: J = J_s
     assert r["final"]["objective"] < r["initial"]["objective"]
-    assert r["initial"]["gains"]["wc"] == [35.0, 30.0]  # Table 1
+    # Table 1 (PM 34 deg) violates the default constraints: the run starts where the
+    # feasibility restoration put it, and both ends meet them
+    assert r["initial"]["gains"]["wc"] != [35.0, 30.0]
+    assert r["constraints"]["initial"]["feasible"] and r["constraints"]["final"]["feasible"]
+    for j in ("joint1", "joint2"):  # checked again on the analysis envelope
+        assert r["design"]["final"]["margins"][j]["phase_margin_deg"] >= 45.0
+        assert r["design"]["final"]["margins"][j]["ms"] <= 2.0
+        assert r["design"]["paper"]["margins"][j]["phase_margin_deg"] < 40.0
+    assert set(r["design"]["final"]["paper_scenarios"]) == {"nominal", "payload",
+                                                            "corner_steps", "edge_steps"}
+    assert "mm" in r["headline"] and "PM" in r["headline"]
     h = r["heldout"]
     assert h["scenarios"] == ["payload@0.3", "payload@1.0", "corner_steps@other",
                               "edge_steps@other"]
@@ -46,13 +58,19 @@ def test_report_has_the_required_fields(full_run):
     b = r["baseline"]
     assert b["method"] == "random" and b["rollouts"] <= r["rollouts"]
     assert b["candidates"] == int(r["rollouts"] // 1)  # one scenario: one rollout each
-    assert r["stability"]["final_radius"][0] < 1.0
+    assert r["stability"] is None  # the constraints' limit replaces it
     assert len(r["pareto"]["effort_scale"]) == 2
+    f = r["robustness_front"]
+    assert f["random_designs"] == 4 and set(f["named"]) >= {"Table 1 LADRC", "tuned LADRC"}
+    # the front's vmapped loss rollouts agree with the report's full simulations
+    assert f["named"]["Table 1 LADRC"]["rms_mm"][1] == pytest.approx(
+        r["design"]["paper"]["paper_scenarios"]["payload"]["rms_mm"], rel=1e-6)
 
 
 def test_figures_are_written(full_run):
     out, r = full_run
-    assert sorted(r["figures"]) == ["gains.png", "objective.png", "pareto.png", "tracking.png"]
+    assert sorted(r["figures"]) == ["front.png", "gains.png", "objective.png", "pareto.png",
+                                    "tracking.png"]
     for name in r["figures"]:
         assert (out / name).read_bytes()[:8] == PNG
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
@@ -95,3 +113,34 @@ def test_bad_values_found_later_exit_2_with_one_line(tmp_path, capsys):
     assert len(lines) == 3
     assert "bogus" in lines[0] and "--resume" in lines[1]
     assert "outside the discrete stability region" in lines[2]
+
+
+def _without_times(r):
+    if isinstance(r, dict):
+        return {k: _without_times(v) for k, v in r.items()
+                if not (k.endswith("time_s") or k in ("iterations_per_s", "resumed"))}
+    if isinstance(r, list):
+        return [_without_times(v) for v in r]
+    return r
+
+
+def test_identical_runs_write_identical_reports(tmp_path):
+    reports = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        assert main(["tune", *TINY, "--iterations", "3", "--baseline", "random", "--out",
+                     str(out)]) == 0
+        r = json.loads((out / "report.json").read_text())
+        r["figures"] = sorted(r["figures"])
+        reports.append(_without_times(r))
+    assert reports[0] == reports[1]
+    assert reports[0]["rollouts_per_gradient"] == 7.0  # one scenario x (1 + 6 tangents)
+
+
+def test_constraints_no_design_can_meet_exit_2_naming_them(tmp_path, capsys):
+    assert main(["tune", *TINY, "--iterations", "2", "--min-phase-margin", "89", "--out",
+                 str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "min_phase_margin_deg=89.0" in err and "best value reached" in err
+    assert "nan" not in err.lower()

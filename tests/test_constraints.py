@@ -67,7 +67,8 @@ def test_restored_start_is_feasible_with_a_finite_barrier(setup):
     assert np.all(np.asarray(lim.radius(start)) < 1.0)
     b = float(lim.barrier(start))
     assert 0.0 <= b < np.inf
-    assert float(obj(start)) == pytest.approx(float(obj(start, barrier=False)) + b, rel=1e-9)
+    assert float(obj(start)) == pytest.approx(float(obj(start, barrier=False)) * (1 + b),
+                                              rel=1e-9)
 
 
 def test_barrier_vanishes_deep_inside():

@@ -62,6 +62,9 @@ def register(subparsers) -> None:
                    help="also tune K members over effort weights x0.1..x10 (0: off)")
     p.add_argument("--pareto-iterations", type=_int_type(1), default=None, metavar="N",
                    help="iterations of the Pareto run (default: --iterations)")
+    p.add_argument("--front-designs", type=_int_type(1), default=256, metavar="N",
+                   help="with --pareto: random designs (x/÷ 3 around Table 1) on the tracking"
+                   " vs envelope 1/Ms figure front.png (default: %(default)s)")
     p.add_argument("--gains", choices=("simulation", "experiment"), default="simulation",
                    help="start from Table 1 (simulation) or Table 3 (experiment) gains")
     p.add_argument("--mode", choices=("auto", "forward", "reverse"), default="forward",
@@ -69,7 +72,7 @@ def register(subparsers) -> None:
                    " the faster, so two runs may differ)")
     c = p.add_argument_group(
         "loop constraints", "required over the operating envelope (theta2 along the tuning path"
-        " x payload 0 .. the set's largest) for every joint; enforced by a log barrier and by"
+        " x payload 0, 0.75, 1.5 kg and the set's) for every joint; enforced by a log barrier and by"
         " refusing infeasible steps (tuning.constraints)")
     c.add_argument("--min-phase-margin", type=nonneg_float, default=45.0, metavar="DEG",
                    help="minimum phase margin (deg) (default: %(default)s)")
@@ -257,6 +260,21 @@ def run(args) -> int:
     h0, h1 = heldout.breakdown(start)["objective"], heldout.breakdown(final)["objective"]
     worst = int(np.argmax([initial_side["scenarios"][n]["objective"] for n in objective.names]))
 
+    rfront = None
+    if args.pareto and args.controller == "ladrc":
+        from tuning.front import robustness_front
+
+        named = {"Table 1 LADRC": init, "tuned LADRC": final}
+        for k in range(len(front.scale)):
+            named[f"front x{front.scale[k]:.2g}"] = type(final)(*(np.asarray(f)[k]
+                                                                  for f in front.gains))
+        if pid_run and "final" in pid_run:
+            named["tuned PID"] = lj.PIDGains(**{k: np.asarray(v) for k, v in
+                                                pid_run["final"]["gains"].items()})
+        rfront = robustness_front(arm, args.front_designs, seed=args.seed, named=named,
+                                  dt=objective.config.dt, integrator=objective.config.integrator,
+                                  eso=objective.config.eso)
+
     figures = {"objective.png": rp.objective_figure(hist, base, f"{args.controller}: objective"),
                "gains.png": rp.gains_figure(hist, f"{args.controller}: gains"),
                "tracking.png": rp.tracking_figure(
@@ -264,6 +282,10 @@ def run(args) -> int:
                    f"{objective.names[worst]}: initial vs tuned {args.controller}")}
     if front is not None:
         figures["pareto.png"] = rp.pareto_figure(front)
+    if rfront is not None:
+        from tuning.front import front_figure
+
+        figures["front.png"] = front_figure(rfront)
     fig_names = rp.write_figures(out, figures)
 
     report = {
@@ -316,6 +338,7 @@ def run(args) -> int:
             "tuning_envelope_points": int(len(limit.b)),
             "initial": _constraint_side(limit, start), "final": _constraint_side(limit, final)},
         "design": design,
+        "robustness_front": None if rfront is None else _front_dict(rfront),
         "headline": _headline(design),
         "pid": pid_run,
         "config": {"scenarios": list(objective.names), "weights": objective.weights._asdict(),
@@ -339,7 +362,10 @@ def run(args) -> int:
 
 def _constraint_side(limit, gains) -> dict:
     rep = limit.report(gains)
-    return {"feasible": rep.feasible, "worst": {k: v.tolist() for k, v in rep.values.items()},
+    import ladrc_jax as lj
+
+    return {"feasible": rep.feasible, "barrier": float(limit.barrier(lj.as_arrays(gains))),
+            "worst": {k: v.tolist() for k, v in rep.values.items()},
             "slack": {k: v.tolist() for k, v in rep.slack.items()}}
 
 
@@ -380,6 +406,24 @@ def _compare_pid(args, objective, setup, feasible_start, pid_gains) -> dict:
             "iterations": hist.iterations, "rollouts": float(hist.rollouts[-1])}
 
 
+def _front_dict(f) -> dict:
+    random = np.array([not n for n in f.names])
+    t1 = f.names.index("Table 1 LADRC")
+    track_all = random & np.all(f.rms_mm < f.rms_mm[t1][None], axis=1)
+    return {
+        "scenarios": ["nominal", "payload", "corner_steps", "edge_steps"],
+        "random_designs": int(random.sum()),
+        "stable_designs": int(np.sum(random & (f.inv_ms > 0))),
+        "beat_table1_tracking_all_4": int(track_all.sum()),
+        "max_inv_ms_of_those": float(np.max(f.inv_ms[track_all])) if track_all.any() else None,
+        "beat_table1_tracking_all_4_and_inv_ms": int(np.sum(random & f.beats_reference)),
+        "named": {n: {"rms_mm": f.rms_mm[i].tolist(), "inv_ms": float(f.inv_ms[i]),
+                      "min_phase_margin_deg": float(f.pm_deg[i])}
+                  for i, n in enumerate(f.names) if n},
+        "nondominated": [{"rms_mm": f.rms_mm[i].tolist(), "inv_ms": float(f.inv_ms[i])}
+                         for i in np.nonzero(f.pareto & random)[0]]}
+
+
 def _fmt(x, spec=".4g"):
     return "n/a" if x is None else format(x, spec)
 
@@ -394,9 +438,11 @@ def _summary(r: dict, out: Path) -> str:
              f" (drop {_fmt(r['heldout']['drop'], '.1%')})"]
     b = r["baseline"]
     if b is not None:
+        when = (f"gradient matched it after {_fmt(r['rollouts_to_match_baseline'], '.0f')}"
+                " rollouts" if r["rollouts_to_match_baseline"] is not None else
+                "gradient final " + ("below" if b["gradient_better"] else "above") + " it")
         lines.append(f"{b['method']} search, same budget: best {_fmt(b['best_objective'])}"
-                     f" ({b['candidates']} candidates); gradient matched it after"
-                     f" {_fmt(r['rollouts_to_match_baseline'], '.0f')} rollouts")
+                     f" ({b['candidates']} candidates); {when}")
     lines.append(r["headline"])
     lines += rp.design_lines("paper gains", r["design"]["paper"])
     lines += rp.design_lines(f"tuned {r['controller']}", r["design"]["final"])

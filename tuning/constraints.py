@@ -4,9 +4,9 @@ would deploy.
 A ``Constraints`` spec (minimum phase margin, maximum peak sensitivity Ms, optional minimum
 upper / lower gain margins and maximum sensor-noise -> torque gain) is bound to an objective's
 operating envelope as a ``MarginLimit``: every joint's discrete loop
-(``ladrc_jax.margins``) at theta2 samples along the tuning reference x payloads from 0 to the
-largest of the scenario set, each true input gain b optionally scaled by a b/b0 uncertainty
-range (``b_scale``, robust mode).
+(``ladrc_jax.margins``) at theta2 samples along the tuning reference x the payloads 0, 0.75 and
+1.5 kg of ``ladrc-jax analyze``'s envelope and those of the scenario set, each true input gain
+b optionally scaled by a b/b0 uncertainty range (robust mode).
 
 Per joint and constraint, the worst case over the envelope is a smooth surrogate that never
 flatters: a soft minimum ``-tau log sum exp(-x / tau)`` (<= the true minimum) of the phase
@@ -21,13 +21,14 @@ limit). A closed loop that is unstable at any envelope point has slack -1.
 How the constraints are enforced (an interior-point method in three parts):
 
 1. **Feasible start.** ``restore`` moves an infeasible start into the feasible set by
-   minimising the squared violations sum relu(0.1 - s)^2 with the same optimiser and
+   minimising the squared violations sum relu(0.5 - s)^2 with the same optimiser and
    accept/reject rule as ``tuning.fit`` (margins only: no rollouts). If it cannot, a
    ``ConstraintError`` names the constraint and the best value reached.
-2. **Barrier.** The objective gets ``weight * sum b(s)``, with b(s) = -log s + s - 1 for
-   0 < s < 1, 0 for s >= 1 and +inf for s <= 0: zero deep inside, C^1 at s = 1, infinite at
-   the boundary. Its gradient keeps the optimiser off the boundary while the tracking terms
-   push towards it.
+2. **Barrier.** The objective J becomes J (1 + weight * sum b(s)), with b(s) = -log s + s - 1
+   for 0 < s < 1, 0 for s >= 1 and +inf for s <= 0: zero deep inside, C^1 at s = 1, infinite
+   at the boundary. Multiplying makes it scale-free (the balance is between the relative
+   gradient of J and the barrier's, whatever J's units and size): it keeps the optimiser off
+   the boundary while the tracking terms push towards it.
 3. **Hard acceptance.** ``MarginLimit`` is a drop-in ``StabilityLimit``: its ``radius`` is the
    spectral radius where every constraint holds and ``rho_max (1 + violation)`` where one
    does not, so the fit's accept rule, the search baselines' screening and ``check_start``
@@ -59,7 +60,7 @@ CONSTRAINTS = {
 TAU = {"phase_margin_deg": 0.5, "ms": 0.01, "gain_margin_up_db": 0.1,
        "gain_margin_down_db": 0.1, "noise_to_torque": None}  # None: 1 % of the limit
 _CAP = {"phase_margin_deg": 180.0, "gain_margin_up_db": 60.0, "gain_margin_down_db": 60.0}
-RESTORE_TARGET = 0.1  # slack the feasibility restoration aims for
+RESTORE_TARGET = 0.5  # slack the feasibility restoration aims for (2.5 deg, 0.1 in Ms)
 
 
 class ConstraintError(ValueError):
@@ -79,7 +80,7 @@ class Constraints:
         fall of b (the LADRC loop is conditionally stable).
     max_noise_to_torque : RMS torque per RMS of white sensor noise (N m per rad).
     b_uncertainty : robust mode: every envelope b is also checked at b / r and b r (r >= 1).
-    barrier_weight : weight of the log barrier in the objective (units of the objective).
+    barrier_weight : weight of the log barrier, relative to the objective (J (1 + w B)).
     """
 
     min_phase_margin_deg: float | None = 45.0
@@ -88,7 +89,7 @@ class Constraints:
     min_gain_margin_down_db: float | None = None
     max_noise_to_torque: float | None = None
     b_uncertainty: float = 1.0
-    barrier_weight: float = 0.1
+    barrier_weight: float = 0.05
 
     def __post_init__(self):
         for name in CONSTRAINTS:
@@ -232,14 +233,14 @@ _report_jit = jax.jit(lambda limit, gains: limit.values_and_slack(gains), static
 def margin_limit(objective, constraints: Constraints, n_theta: int = 12,
                  rho_max: float | None = None) -> MarginLimit:
     """Bind ``constraints`` to ``objective``'s envelope: theta2 along its reference, payloads
-    0 .. the largest of its scenario set (3 values), b scaled by (1/r, 1, r) in robust mode."""
+    0, 0.75, 1.5 kg (the analysis envelope of ``ladrc-jax analyze``) and those of its scenario
+    set, b scaled by (1/r, 1, r) in robust mode."""
     from tuning.parameterization import stability_limit
 
     stab = stability_limit(objective, rho_max)
     payloads = [float(np.asarray(a.payload)) for a in objective.plant_arms()]
-    top = max(payloads + [0.0])
     env = mg.envelope(objective.arm, objective.reference,
-                      payloads=np.unique([0.0, 0.5 * top, top]), n_theta=n_theta)
+                      payloads=np.unique(list(mg.DEFAULT_PAYLOADS) + payloads), n_theta=n_theta)
     b = np.asarray(env.b, float).reshape(-1, 2)
     r = float(constraints.b_uncertainty)
     if r > 1.0:

@@ -330,10 +330,11 @@ class Objective:
     def __call__(self, gains, weights: Weights | None = None, remat: bool = False,
                  barrier: bool = True):
         """The objective; with loop constraints (``constraint``, a
-        ``tuning.constraints.MarginLimit``) plus their barrier unless ``barrier=False``."""
+        ``tuning.constraints.MarginLimit``) times (1 + their barrier) unless
+        ``barrier=False``."""
         j = self.reduce(self.per_scenario(self.terms(gains, remat), weights))
         if barrier and self.constraint is not None:
-            j = j + self.constraint.barrier(gains)
+            j = j * (1.0 + self.constraint.barrier(gains))  # relative barrier (constraints)
         return j
 
     def breakdown(self, gains, weights: Weights | None = None) -> dict:
