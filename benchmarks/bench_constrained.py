@@ -16,8 +16,6 @@ import argparse
 import json
 import time
 
-import numpy as np
-
 import ladrc_jax as lj  # noqa: F401  (XLA options first)
 from tuning.baselines import random_search
 from tuning.constraints import Constraints

@@ -72,8 +72,8 @@ def register(subparsers) -> None:
                    " the faster, so two runs may differ)")
     c = p.add_argument_group(
         "loop constraints", "required over the operating envelope (theta2 along the tuning path"
-        " x payload 0, 0.75, 1.5 kg and the set's) for every joint; enforced by a log barrier and by"
-        " refusing infeasible steps (tuning.constraints)")
+        " x payload 0, 0.75, 1.5 kg and the set's) for every joint; enforced by a log barrier"
+        " and by refusing infeasible steps (tuning.constraints)")
     c.add_argument("--min-phase-margin", type=nonneg_float, default=45.0, metavar="DEG",
                    help="minimum phase margin (deg) (default: %(default)s)")
     c.add_argument("--max-ms", type=positive_float, default=2.0, metavar="MS",
