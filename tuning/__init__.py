@@ -5,14 +5,17 @@ This package imports ``ladrc_jax``; ``ladrc_jax`` never imports it.
 
 from tuning.baselines import SearchResult, grid_search, random_search
 from tuning.checkpoint import load_checkpoint, save_checkpoint
+from tuning.constraints import ConstraintError, Constraints, MarginLimit, margin_limit, restore
 from tuning.fit import (
                         History,
                         choose_mode,
                         default_optimizer,
                         fit,
+                        gradient_cost,
                         measure_costs,
                         rollouts_to_reach,
 )
+from tuning.front import Front, front_figure, robustness_front
 from tuning.objective import (
                         DEFAULT_SCENARIOS,
                         TUNING_PLAN,
@@ -31,6 +34,7 @@ from tuning.parameterization import (
                         Parameterization,
                         StabilityLimit,
                         check_start,
+                        default_limit,
                         parameterization,
                         project_stable,
                         stability_limit,
