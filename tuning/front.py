@@ -139,7 +139,7 @@ def robustness_front(arm=None, n: int = 256, *, seed: int = 0, reference=None,
     return Front(cloud, tuple(names), rms, inv, pm, nondominated(track, inv), beats)
 
 
-def front_figure(front: Front, title: str = ""):
+def front_figure(front: Front, title: str = "", reference: str = "Table 1 LADRC"):
     """Mean RMS error over the paper's scenarios against the envelope's minimum 1/Ms."""
     import matplotlib.pyplot as plt
 
@@ -151,7 +151,7 @@ def front_figure(front: Front, title: str = ""):
     beat = ok & front.beats_reference
     if beat.any():
         ax.scatter(front.inv_ms[beat], track[beat], s=22, color="tab:green",
-                   label="beat Table 1 in all 4 scenarios and on $1/M_s$")
+                   label=f"beat {reference} in all 4 scenarios and on $1/M_s$")
     par = front.pareto & ok
     order = np.argsort(front.inv_ms[par])
     ax.plot(front.inv_ms[par][order], track[par][order], "-", color="tab:purple", lw=1.2,
@@ -164,7 +164,7 @@ def front_figure(front: Front, title: str = ""):
                        edgecolor="k", label=f"{front.names[i]} (PM {front.pm_deg[i]:.0f}°)")
     ax.axvline(0.5, color="tab:red", lw=0.8, ls="--", label="$M_s = 2$")
     n_beat = int(np.sum(front.beats_reference & ~named))
-    ax.text(0.01, 0.01, f"{n_beat} of {int((~named).sum())} random designs beat the reference"
+    ax.text(0.01, 0.01, f"{n_beat} of {int((~named).sum())} random designs beat {reference}"
             " in all 4 scenarios and on $1/M_s$", transform=ax.transAxes, fontsize=8,
             va="bottom")
     ax.set_yscale("log")
