@@ -27,7 +27,8 @@ feedback:
   puts L at -1; the upper margin is the smallest k > 1 (dB > 0: how much more loop gain,
   i.e. true b above its value, is tolerated), the lower margin the largest k < 1 (dB < 0:
   how much less: LADRC loops are conditionally stable, and a b far below b0 is what
-  threatens them); +inf / -inf dB when there is no such crossover;
+  threatens them); +inf / -inf dB when there is no such crossover (the exact plant's zero
+  at z = -1, where L vanishes at the Nyquist frequency, is none);
 - phase margin: 180 deg + arg L at each gain crossover (|L| = 1), wrapped to (-180, 180],
   the smallest over all crossovers; delay margin pm / w_gc (s, and in samples of T), the
   smallest over all crossovers (a pure delay e^{-j w d} in the loop);
@@ -392,6 +393,11 @@ def margins_from_response(resp, dt, radius, n_grid: int = N_GRID,
     x_pc = jnp.concatenate([x_pc, log_grid[-1:]])
     L_pc = jnp.concatenate([L_pc, Lg[-1:]])
     v_pc = jnp.concatenate([v_pc, jnp.real(Lg[-1:]) < 0])
+    # the ZOH of y'' = b u has a zero at z = -1: there L is 0 up to rounding (|L| ~ 1e-16, of
+    # either sign), which is no crossover (it read as a 320 dB upper margin); a true one keeps
+    # |L| comparable to its value one grid step lower
+    step = log_grid[1] - log_grid[0]
+    v_pc = v_pc & (jnp.abs(L_pc) > jnp.sqrt(jnp.finfo(Lg.dtype).eps) * jnp.abs(resp(x_pc - step)))
     mag = jnp.abs(jnp.where(v_pc, L_pc, 1.0))
     gm_db = -20.0 * jnp.log10(jnp.where(mag > 0, mag, 1e-300))
     up = v_pc & (gm_db > 0)

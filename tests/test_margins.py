@@ -232,6 +232,35 @@ def test_radius_is_the_spectral_radius_of_theory(ladrc_sample):
         np.testing.assert_array_equal(ours[eso]["stable"], np.asarray(rho) < 1.0)
 
 
+def test_no_upper_margin_is_inf_not_the_rounding_at_the_zoh_zero():
+    # every phase crossover of this (unstable) loop has |L| > 1, so there is no upper gain
+    # margin; the exact plant's zero at z = -1 leaves L(pi / T) at rounding level (1e-16, of
+    # either sign), which must not count as a crossover with a 320 dB margin
+    wc, wo, b0, b, T = 48.1, 122.5, 72.3, 293.9, 3.78e-3
+    ref = reference_margins(ctl_ladrc(wc, wo, b0, T, "zoh"), b, T)
+    assert ref["radius"] > 1 and ref["up"] == np.inf and ref["down"] < 0
+    m = ladrc_batch("zoh", np.array([[wc], [wo], [b0], [b], [T]]))
+    assert m["gain_margin_up_db"][0] == np.inf
+    assert m["gain_margin_down_db"][0] == pytest.approx(ref["down"], abs=0.1)
+
+
+def test_a_true_crossover_at_the_nyquist_frequency_still_counts():
+    # the explicit-Euler plant b T^2 / (z - 1)^2 has no zero at z = -1; with the delayed
+    # observer L(-1) is real and negative, |L| = 0.57: the upper margin is there
+    wc, wo, b0, b, T = 50.0, 1000.0, 55.0, 55.0, 1e-3
+    C = ctl_ladrc(wc, wo, b0, T, "euler_delayed")
+    P = ct.ss(ct.tf([b * T * T], [1.0, -2.0, 1.0], T))
+    ref = reference_margins(C, b, T, plant=P)
+    L_nyq = complex((-ct.ss(C) * P)(-1.0))
+    assert ref["radius"] < 1 and -0.6 < L_nyq.real < -0.5
+    up = min(ref["up"], -20 * np.log10(abs(L_nyq)))
+    m = jax.jit(lambda g: mg.joint_margins(g, 0, b, T, "euler_delayed", "euler"))(
+        lj.LADRCGains(wc, wo, b0))
+    assert float(m.gain_margin_up_db) == pytest.approx(up, abs=0.1)
+    assert float(m.gain_margin_down_db) == pytest.approx(ref["down"], abs=0.1)
+    assert float(m.phase_margin_deg) == pytest.approx(ref["pm"], abs=0.5)
+
+
 # ------------------------------------------------------------------ noise gain
 
 
