@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from importlib.metadata import entry_points
@@ -19,6 +20,8 @@ from pathlib import Path
 import numpy as np
 
 DEMO_SCENARIOS = ("nominal", "payload", "corner_steps", "edge_steps")
+PAPER_TABLES = ("simulation", "experiment")
+LADRC_KEYS, PID_KEYS = ("wc", "wo", "b0"), ("kp", "ki", "kd")
 
 
 class UsageError(Exception):
@@ -81,15 +84,25 @@ def _add_demo(sub) -> None:
     p.set_defaults(func=run_demo)
 
 
-def _add_simulate(sub) -> None:
-    from ladrc_jax.scenarios import SCENARIOS
+def gains_source(text: str):
+    """``--gains``: a table name (``simulation``, ``experiment``) or a JSON file (a Path)."""
+    if text in PAPER_TABLES:
+        return text
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is neither {' nor '.join(PAPER_TABLES)} nor an existing JSON file")
+    return path
 
-    p = sub.add_parser("simulate", help="one rollout; prints metrics",
-                       description="Simulate one controller in one scenario and print metrics.")
-    p.add_argument("--controller", choices=("ladrc", "pid"), default="ladrc")
-    p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
-    p.add_argument("--gains", choices=("simulation", "experiment"), default="simulation",
-                   help="start from Table 1 (simulation) or Table 3 (experiment) gains")
+
+def _gain_options(p: argparse.ArgumentParser) -> None:
+    """--controller --gains --wc --wo --b0 --kp --ki --kd --armature (simulate, analyze)."""
+    p.add_argument("--controller", choices=("ladrc", "pid"), default=None,
+                   help="controller (default: the gains file's kind, else ladrc)")
+    p.add_argument("--gains", type=gains_source, default="simulation", metavar="SOURCE",
+                   help="start from Table 1 (simulation), Table 3 (experiment) or a JSON file:"
+                   ' {"wc": [..], "wo": [..], "b0": [..]} (or kp, ki, kd, tf for PID) or a'
+                   " tuning report.json (its final gains)")
     two = dict(nargs=2, metavar=("J1", "J2"))
     p.add_argument("--wc", type=positive_float, help="controller bandwidths (rad/s)", **two)
     p.add_argument("--wo", type=positive_float, help="observer bandwidths (rad/s)", **two)
@@ -97,11 +110,55 @@ def _add_simulate(sub) -> None:
     p.add_argument("--kp", type=nonneg_float, help="PID proportional gains (N m/rad)", **two)
     p.add_argument("--ki", type=nonneg_float, help="PID integral gains (N m/(rad s))", **two)
     p.add_argument("--kd", type=nonneg_float, help="PID derivative gains (N m s/rad)", **two)
-    p.add_argument("--payload", type=nonneg_float, help="tip payload (kg); overrides scenario")
     p.add_argument("--armature", type=nonneg_float, help="reflected inertia (kg m^2)", **two)
+
+
+def _add_simulate(sub) -> None:
+    from ladrc_jax.scenarios import SCENARIOS
+
+    p = sub.add_parser("simulate", help="one rollout; prints metrics",
+                       description="Simulate one controller in one scenario and print metrics.")
+    _gain_options(p)
+    p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
+    p.add_argument("--payload", type=nonneg_float, help="tip payload (kg); overrides scenario")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     _sim_options(p)
     p.set_defaults(func=run_simulate)
+
+
+def finite_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid float value: {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text} is out of range; allowed finite")
+    return v
+
+
+def _add_analyze(sub) -> None:
+    from ladrc_jax.observer import ESO_METHODS
+
+    p = sub.add_parser(
+        "analyze", help="loop margins of each joint over the operating envelope",
+        description="Gain, phase and delay margins, peak sensitivity and noise-to-torque gain"
+        " of each joint's discrete loop (broken at the plant input) at every (theta2, payload)"
+        " of the envelope, the worst per joint, and the loop-at-a-time margins of the coupled"
+        " arm at the worst points. Writes margins.json and bode.png, nyquist.png,"
+        " sensitivity.png. In the JSON, null margins mean: unstable point, or no such"
+        " crossover (docs/margins.md).")
+    _gain_options(p)
+    p.add_argument("--dt", type=positive_float, default=1e-3, help="control period (s)")
+    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help="observer discretisation")
+    p.add_argument("--payload", type=nonneg_float, nargs="+", metavar="KG",
+                   default=[0.0, 0.75, 1.5], help="tip payloads (kg) (default 0 0.75 1.5)")
+    p.add_argument("--theta2", type=finite_float, nargs="+", metavar="RAD",
+                   help="elbow angles (rad) (default: 16 evenly spaced from the smallest to the"
+                   " largest theta2 the default octagon reference visits, 0 included)")
+    p.add_argument("--out", type=Path, default=Path("analyze_out"),
+                   help="output directory (default analyze_out)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=run_analyze)
 
 
 def build_parser() -> Parser:
@@ -114,28 +171,109 @@ def build_parser() -> Parser:
     sub.required = True
     _add_demo(sub)
     _add_simulate(sub)
+    _add_analyze(sub)
     for ep in sorted(entry_points(group="ladrc_jax.commands"), key=lambda e: e.name):
         ep.load()(sub)
     return parser
 
 
+def _numbers(path, key, value, n):
+    """``value`` as n finite floats (a number is repeated), else a UsageError naming
+    ``path`` and ``key``."""
+    arr = np.atleast_1d(np.asarray(value, dtype=object))
+    if arr.ndim == 1 and arr.size == 1 and n > 1:
+        arr = np.repeat(arr, n)
+    ok = arr.ndim == 1 and arr.size == n and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        for v in arr)
+    if not ok:
+        raise UsageError(f"argument --gains: {path}: key {key!r} must be a list of {n} finite"
+                         f" numbers, got {json.dumps(value)[:60]}")
+    return arr.astype(float)
+
+
+def load_gains_file(path: Path):
+    """LADRCGains or PIDGains from a JSON file: the gains object itself, or a tuning report
+    whose gains are at ``report["final"]["gains"]``. Errors name the file and the key."""
+    from ladrc_jax.params import LADRCGains, PIDGains, check_gains
+
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise UsageError(f"argument --gains: {path}: cannot be read ({exc.strerror})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise UsageError(f"argument --gains: {path}: not valid JSON ({exc})") from None
+    prefix = ""
+    if isinstance(data, dict) and "final" in data:  # a tuning report
+        final = data["final"]
+        if not isinstance(final, dict) or not isinstance(final.get("gains"), dict):
+            raise UsageError(f"argument --gains: {path}: key 'final.gains' is missing or not"
+                             " an object (a tuning report holds its gains there)")
+        data, prefix = final["gains"], "final.gains."
+    if not isinstance(data, dict):
+        raise UsageError(f"argument --gains: {path}: expected a JSON object with keys wc, wo,"
+                         " b0 (LADRC) or kp, ki, kd (PID)")
+    is_lad, is_pid = bool(set(LADRC_KEYS) & set(data)), bool(set(PID_KEYS) & set(data))
+    if is_lad == is_pid:
+        what = "both LADRC and PID keys" if is_lad else "no gains"
+        raise UsageError(f"argument --gains: {path}: {what}; expected keys wc, wo, b0 (LADRC)"
+                         f" or kp, ki, kd (PID){' under final.gains' if prefix else ''}")
+    cls, required, optional = ((LADRCGains, LADRC_KEYS, {"alpha": 3}) if is_lad
+                               else (PIDGains, PID_KEYS, {"tf": 2}))
+    for key in data:
+        if key not in required and key not in optional:
+            raise UsageError(f"argument --gains: {path}: key {prefix + key!r} is not allowed;"
+                             f" allowed {', '.join((*required, *optional))}")
+    fields = {}
+    for key in required:
+        if key not in data:
+            raise UsageError(f"argument --gains: {path}: key {prefix + key!r} is missing")
+        fields[key] = _numbers(path, prefix + key, data[key], 2)
+    for key, n in optional.items():
+        if key in data:
+            fields[key] = _numbers(path, prefix + key, data[key], n)
+    gains = cls(**fields)
+    try:
+        check_gains(gains)
+    except ValueError as exc:
+        field = re.search(r"Gains\.(\w+)", str(exc))
+        key = prefix + (field.group(1) if field else "")
+        raise UsageError(f"argument --gains: {path}: key {key!r}: {exc}") from None
+    return gains
+
+
 def _gains_from_args(args):
+    """The gains of --gains with --wc ... --kd applied; sets ``args.controller`` when it was
+    not given (the kind of the gains file, else ladrc)."""
     import jax.numpy as jnp
 
-    from ladrc_jax.params import paper_gains
+    from ladrc_jax.params import LADRCGains, as_arrays, check_gains, paper_gains
 
-    lad, pid = paper_gains(args.gains)
-    if args.controller == "ladrc":
-        g, names = lad, ("wc", "wo", "b0")
+    if isinstance(args.gains, Path):
+        base = as_arrays(load_gains_file(args.gains))
+        kind = "ladrc" if isinstance(base, LADRCGains) else "pid"
+        if args.controller not in (None, kind):
+            raise UsageError(f"argument --gains: {args.gains} holds {kind.upper()} gains; not"
+                             f" allowed with --controller {args.controller}")
+        args.controller = kind
+        g = base
     else:
-        g, names = pid, ("kp", "ki", "kd")
-    other = {"ladrc": ("kp", "ki", "kd"), "pid": ("wc", "wo", "b0")}[args.controller]
+        args.controller = args.controller or "ladrc"
+        lad, pid = paper_gains(args.gains)
+        g = lad if args.controller == "ladrc" else pid
+    names = LADRC_KEYS if args.controller == "ladrc" else PID_KEYS
+    other = {"ladrc": PID_KEYS, "pid": LADRC_KEYS}[args.controller]
     for name in other:
         if getattr(args, name) is not None:
             raise UsageError(f"argument --{name}: not allowed with --controller {args.controller}")
-    upd = {n: jnp.asarray(getattr(args, n), g.wc.dtype if hasattr(g, "wc") else g.kp.dtype)
-           for n in names if getattr(args, n) is not None}
-    return g._replace(**upd)
+    dtype = g[0].dtype
+    upd = {n: jnp.asarray(getattr(args, n), dtype) for n in names if getattr(args, n) is not None}
+    g = g._replace(**upd)
+    try:
+        check_gains(g)
+    except ValueError as exc:
+        raise UsageError(f"argument --gains: {exc}") from None
+    return g
 
 
 def _metric_lines(m: dict) -> str:
@@ -228,6 +366,103 @@ def run_demo(args) -> int:
 
 
 
+
+
+def _fmt(v, spec):
+    return "-" if v is None else format(v, spec)
+
+
+WORST_ROWS = (("upper gain margin (dB)", "gain_margin_up_db", "+.2f", "none (unbounded)"),
+              ("lower gain margin (dB)", "gain_margin_down_db", "+.2f", "none (unbounded)"),
+              ("phase margin (deg)", "phase_margin_deg", ".2f", "no gain crossover"),
+              ("delay margin (ms)", "delay_margin_s", ".3f", "no gain crossover"),
+              ("delay margin (samples)", "delay_margin_samples", ".2f", "no gain crossover"),
+              ("peak sensitivity Ms", "ms", ".3f", "-"),
+              ("noise -> torque (N m/rad)", "noise_to_torque", ".4g", "-"),
+              ("spectral radius", "radius", ".5f", "-"))
+
+
+def _analyze_text(report, out: Path) -> str:
+    cfg = report["config"]
+    eso = f", eso {cfg['eso']}" if cfg["eso"] else ""
+    lines = [f"{cfg['controller'].upper()}{eso}, T = {cfg['dt'] * 1e3:g} ms:"
+             f" {len(cfg['theta2'])} theta2 x {len(cfg['payloads'])} payloads"
+             f" ({min(cfg['theta2']):.3f} .. {max(cfg['theta2']):.3f} rad;"
+             f" {', '.join(f'{p:g}' for p in cfg['payloads'])} kg)"]
+    for j, w in report["worst"].items():
+        state = ("all stable" if w["stable"]
+                 else f"{w['unstable_points']} UNSTABLE (margins over the stable ones)")
+        lines += ["", f"joint {j}: b = {w['b_min']:.4g} .. {w['b_max']:.4g} rad/s^2/(N m);"
+                  f" {w['points']} points, {state}",
+                  f"  {'worst':<27}{'value':>12}{'theta2 (rad)':>15}{'payload (kg)':>15}"]
+        for label, key, spec, none in WORST_ROWS:
+            e = w[key]
+            v = e["value"]
+            if w["unstable_points"] == w["points"] and key != "radius":
+                none = "no stable point"
+            if key == "delay_margin_s" and v is not None:
+                v = v * 1e3
+            text = none if v is None else format(v, spec)
+            lines.append(f"  {label:<27}{text:>12}{_fmt(e['theta2'], '.3f'):>15}"
+                         f"{_fmt(e['payload'], 'g'):>15}")
+    if report["coupled"]:
+        lines += ["", "coupled arm (the other loop closed) at the worst points:"]
+        for c in report["coupled"]:
+            state = "" if c["stable"] else "  UNSTABLE"
+            lines.append(
+                f"  joint {c['joint']} at theta = ({c['theta1']:.3f}, {c['theta2']:.3f}) rad,"
+                f" {c['payload']:g} kg: GM {_fmt(c['gain_margin_up_db'], '+.2f')} /"
+                f" {_fmt(c['gain_margin_down_db'], '+.2f')} dB, PM"
+                f" {_fmt(c['phase_margin_deg'], '.2f')} deg, Ms {_fmt(c['ms'], '.3f')}{state}")
+    lines += ["", f"wrote {out / 'margins.json'}, bode.png, nyquist.png, sensitivity.png"
+              f" ({report['config']['wall_time_s']:.1f} s)"]
+    return "\n".join(lines)
+
+
+def run_analyze(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import ladrc_jax as lj
+    from ladrc_jax.analysis import analyze_with_figures
+    from ladrc_jax.io import json_safe, save_figure, write_json
+    from ladrc_jax.plots import margin_figures
+
+    if args.dt > 0.05:
+        raise UsageError(f"argument --dt: {args.dt} is out of range; allowed (0, 0.05]")
+    arm = lj.ArmParams()
+    if args.armature is not None:
+        arm = arm._replace(armature=tuple(args.armature))
+    gains = _gains_from_args(args)
+    if (args.controller == "ladrc" and args.eso == "zoh"
+            and not np.allclose(np.asarray(gains.alpha, float), (3.0, 3.0, 1.0))):
+        raise UsageError(f"argument --eso: zoh needs alpha = (3, 3, 1), the gains have alpha ="
+                         f" {np.asarray(gains.alpha, float).tolist()} (use --eso euler)")
+    report, curves = analyze_with_figures(arm, gains, args.dt, args.eso, args.payload,
+                                          args.theta2)
+    source = str(args.gains)
+    report["config"].update({"gains_source": source,
+                             "theta2_source": "--theta2" if args.theta2 else
+                             "default octagon reference (margins.envelope)"})
+    out = args.out
+    kind = args.controller.upper()
+    title = f"{kind} ({source}{', eso ' + args.eso if kind == 'LADRC' else ''})"
+    for name, fig in margin_figures(curves, title).items():
+        save_figure(fig, out / name)
+        plt.close(fig)
+    write_json(out / "margins.json", report)
+    for j, w in report["worst"].items():
+        if not w["stable"]:
+            print(f"ladrc-jax analyze: warning: joint {j}: {w['unstable_points']} of"
+                  f" {w['points']} envelope points are unstable; their margins are null",
+                  file=sys.stderr)
+    if args.json:
+        print(json.dumps(json_safe(report), allow_nan=False))
+    else:
+        print(_analyze_text(report, out))
+    return 0
 
 
 def main(argv=None) -> int:
