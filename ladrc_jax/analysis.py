@@ -142,6 +142,8 @@ def analyze_with_figures(arm, gains, dt: float, eso: str = "zoh", payloads=None,
     from ladrc_jax import margins as mg
     from ladrc_jax.params import LADRCGains, PIDGains
 
+    if not isinstance(gains, (LADRCGains, PIDGains)):
+        raise TypeError(f"gains must be LADRCGains or PIDGains, got {type(gains).__name__}")
     t0 = time.perf_counter()
     with _x64():
         if reference is None:
@@ -217,7 +219,6 @@ def analyze_with_figures(arm, gains, dt: float, eso: str = "zoh", payloads=None,
                            "omega": omega, **resp, "dt": float(dt),
                            "stable": bool(m["stable"][p, t, j]),
                            "margins": {k: float(v[p, t, j]) for k, v in m.items()}})
-    assert isinstance(gains, (LADRCGains, PIDGains))
     report = {
         "points": points,
         "worst": worst_out,

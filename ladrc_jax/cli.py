@@ -420,6 +420,13 @@ def _analyze_text(report, out: Path) -> str:
 
 
 def run_analyze(args) -> int:
+    from ladrc_jax.analysis import _x64
+
+    with _x64():  # the gains as given, and the analysis, in float64
+        return _run_analyze(args)
+
+
+def _run_analyze(args) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
