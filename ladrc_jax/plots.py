@@ -100,10 +100,9 @@ def _plotted(c):
     return {k: (v[:-1] if isinstance(v, np.ndarray) else v) for k, v in c.items()}
 
 
-def _info(ax, rows, x=0.01, y=0.03, va="bottom"):
+def _info(ax, rows, x=0.01, y=0.03, va="bottom", step=0.055):
     """Coloured lines of text stacked in axes coordinates; rows = [(text, colour)]."""
-    step = 0.055
-    for k, (text, color) in enumerate(rows if va == "bottom" else rows):
+    for k, (text, color) in enumerate(rows):
         yy = y + (len(rows) - 1 - k) * step if va == "bottom" else y - k * step
         ax.text(x, yy, text, transform=ax.transAxes, color=color, fontsize=8, va=va,
                 bbox=dict(facecolor="white", edgecolor="none", alpha=0.8, pad=1))
@@ -140,7 +139,11 @@ def _nearest(ws, gms, target):
 def bode_figure(curves, title: str = ""):
     """|L| (dB) and the phase of L (deg) against omega (rad/s), one colour per joint, with
     the gain crossover and phase margin, and the phase crossovers and gain margins, marked."""
-    fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(9, 7.5), sharex=True, layout="constrained")
+    fig, (ax_m, ax_p, ax_t) = plt.subplots(3, 1, figsize=(9, 8.8), layout="constrained",
+                                           gridspec_kw=dict(height_ratios=[3, 3, 0.9]))
+    ax_p.sharex(ax_m)
+    ax_m.tick_params(labelbottom=False)
+    ax_t.axis("off")
     rows_m, rows_p = [], []
     for c, color in zip(curves, JOINT_COLORS, strict=False):
         m = c["margins"]
@@ -190,9 +193,10 @@ def bode_figure(curves, title: str = ""):
     for ax in (ax_m, ax_p):
         ax.grid(alpha=0.3, which="both")
     ax_m.legend(loc="upper right", fontsize=8)
-    _info(ax_m, rows_m)
-    _info(ax_p, rows_p + [("dashed: -180° (mod 360°); circle: gain crossover (|L| = 0 dB, PM"
-                           " bar); square: phase crossover (GM bar)", "0.3")], y=0.97, va="top")
+    _info(ax_t, rows_m + rows_p + [
+        ("dashed: -180° (mod 360°); circle: gain crossover (|L| = 0 dB), its bar the phase"
+         " margin; square: phase crossover, its bar the gain margin", "0.3")],
+        x=0.0, y=1.0, va="top", step=0.2)
     fig.suptitle(title or "Loop L = -C P broken at the plant input", fontsize=11)
     return fig
 
@@ -200,7 +204,7 @@ def bode_figure(curves, title: str = ""):
 def nyquist_figure(curves, title: str = ""):
     """L in the complex plane near -1, the unit circle and, per joint, the circle of radius
     1/Ms around -1 (the closest approach of L)."""
-    fig, ax = plt.subplots(figsize=(7.5, 7), layout="constrained")
+    fig, ax = plt.subplots(figsize=(8.5, 7.5), layout="constrained")
     t = np.linspace(0, 2 * np.pi, 400)
     ax.plot(np.cos(t), np.sin(t), color="0.5", lw=0.8, ls="--", label="unit circle |L| = 1")
     for c, color in zip(curves, JOINT_COLORS, strict=False):
@@ -273,8 +277,7 @@ def sensitivity_figure(curves, title: str = ""):
     return fig
 
 
-WHERE = ("each joint at its envelope point of largest Ms (closest to -1; largest spectral"
-         " radius if none is stable)")
+WHERE = "each joint at its envelope point of largest Ms (of largest radius if none is stable)"
 
 
 def margin_figures(curves, title: str = "") -> dict:
