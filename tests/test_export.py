@@ -107,9 +107,14 @@ def test_difference_equations_refuse_pid_and_bad_eso():
 
 # ------------------------------------------------------------------ python-control
 
-ct = pytest.importorskip("control")
+try:
+    import control as ct
+except ImportError:  # the difference-equation tests above run without it
+    ct = None
+needs_control = pytest.mark.skipif(ct is None, reason="python-control is not installed")
 
 
+@needs_control
 @pytest.mark.parametrize("gains,eso", [(LAD, "zoh"), (LAD, "euler_delayed"), (PID, "zoh")],
                          ids=["ladrc_zoh", "ladrc_euler_delayed", "pid"])
 def test_two_dof_controller_reproduces_simulate(ref, gains, eso):
@@ -124,6 +129,7 @@ def test_two_dof_controller_reproduces_simulate(ref, gains, eso):
                                    atol=1e-9)
 
 
+@needs_control
 @pytest.mark.parametrize("gains,eso", [(LAD, "zoh"), (LAD, "euler"), (LAD, "euler_delayed"),
                                        (PID, "zoh")],
                          ids=["ladrc_zoh", "ladrc_euler", "ladrc_euler_delayed", "pid"])
