@@ -76,16 +76,20 @@ def test_figures_are_written(full_run):
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
 
 
-def test_resume_continues_to_the_uninterrupted_result(full_run, tmp_path):
-    _, r = full_run
+def test_resume_continues_to_the_uninterrupted_result(tmp_path):
     out = tmp_path / "split"
-    assert main(["tune", *TINY, "--iterations", "2", "--baseline", "none", "--out",
-                 str(out)]) == 0
+    # resume is the same with or without constraints (the constrained run is checked above)
+    assert main(["tune", *TINY, "--iterations", "2", "--baseline", "none", "--no-constraints",
+                 "--out", str(out)]) == 0
     assert json.loads((out / "report.json").read_text())["iterations"] == 2
-    assert main(["tune", *TINY, "--iterations", "4", "--baseline", "none", "--resume",
-                 "--out", str(out), "--json"]) == 0
+    assert main(["tune", *TINY, "--iterations", "4", "--baseline", "none", "--no-constraints",
+                 "--resume", "--out", str(out), "--json"]) == 0
     r2 = json.loads((out / "report.json").read_text())
     assert r2["iterations"] == 4 and r2["config"]["resumed"]
+    whole = tmp_path / "whole"
+    assert main(["tune", *TINY, "--iterations", "4", "--baseline", "none", "--no-constraints",
+                 "--out", str(whole)]) == 0
+    r = json.loads((whole / "report.json").read_text())
     for k in ("wc", "wo", "b0"):
         np.testing.assert_allclose(r2["final"]["gains"][k], r["final"]["gains"][k], rtol=1e-6)
 

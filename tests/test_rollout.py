@@ -139,7 +139,8 @@ def test_changing_only_values_does_not_recompile(short_ref):
                 lj.scenario("nominal", noise_std=(1e-4, 1e-4), seed=3))
     lj.simulate(ARM, lad._replace(b0=lad.b0 * 0.9), short_ref, lj.scenario("payload"))
     assert _rollout._cache_size() == size
-    lj.simulate(ARM, lad, short_ref, lj.scenario("nominal"), eso="euler")  # static: compiles
+    # a static option no other test uses (so the program cannot be cached already): compiles
+    lj.simulate(ARM, lad, short_ref, lj.scenario("nominal"), diverge_threshold=2.71828)
     assert _rollout._cache_size() == size + 1
 
 

@@ -60,6 +60,7 @@ CONSTRAINTS = {
 TAU = {"phase_margin_deg": 0.5, "ms": 0.01, "gain_margin_up_db": 0.1,
        "gain_margin_down_db": 0.1, "noise_to_torque": None}  # None: 1 % of the limit
 _CAP = {"phase_margin_deg": 180.0, "gain_margin_up_db": 60.0, "gain_margin_down_db": 60.0}
+_RESTORE_CHUNK = 25  # restoration steps between feasibility checks
 RESTORE_TARGET = 0.5  # slack the feasibility restoration aims for (2.5 deg, 0.1 in Ms)
 
 
@@ -289,10 +290,15 @@ def restore(param, limit: MarginLimit, gains, steps: int = 300, lr: float = 0.05
     if param.kind != "ladrc":
         stab = None
     obj = CustomObjective(lambda g, w: limit.violation(g), cost=0, names=("margins",))
-    hist = fit(obj, gains, default_optimizer(lr), steps, param=param, mode="forward",
-               limit=stab, rollouts_per_grad=0.0, on_unstable="refuse")
-    for i in range(hist.iterations + 1):
-        if limit.report(hist.at(i)).feasible:
-            return hist.at(i)
+    g, best, best_v = gains, gains, np.inf
+    for _ in range(max(1, -(-int(steps) // _RESTORE_CHUNK))):  # stop at the first feasible
+        hist = fit(obj, g, default_optimizer(lr), _RESTORE_CHUNK, param=param, mode="forward",
+                   limit=stab, rollouts_per_grad=0.0, on_unstable="refuse")
+        for i in range(1, hist.iterations + 1):
+            if hist.accepted[i] and limit.report(hist.at(i)).feasible:
+                return hist.at(i)
+        if hist.best_objective < best_v:
+            best, best_v = hist.best_gains, hist.best_objective
+        g = hist.final_gains
     raise ConstraintError("no design within the bounds was found that meets the loop"
-                          f" constraints: {describe_failure(limit, hist.best_gains)}")
+                          f" constraints: {describe_failure(limit, best)}")
