@@ -102,7 +102,7 @@ _RADIUS_CHUNK = 512
 def _stable(param, limit, thetas) -> np.ndarray:
     """Bool (m,): inside the stability limit (all True without a limit or for PID)."""
     thetas = np.asarray(thetas)
-    if limit is None or param.kind not in limit.kinds or len(thetas) == 0:
+    if limit is None or param.kind not in getattr(limit, "kinds", ("ladrc",)) or len(thetas) == 0:
         return np.ones(len(thetas), bool)
     key = ("radius", id(param), id(limit))
     if key not in _FN_CACHE:

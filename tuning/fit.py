@@ -163,7 +163,7 @@ def _value_and_grad_fn(objective, param, mode: str):
 
 def _radius_fn(param: Parameterization, limit: StabilityLimit | None):
     def radius(theta):
-        if limit is None or param.kind not in limit.kinds:
+        if limit is None or param.kind not in getattr(limit, "kinds", ("ladrc",)):
             return jnp.zeros((), theta.dtype)
         return jnp.max(limit.radius(param.to_gains(theta))).astype(theta.dtype)
     return radius
@@ -361,7 +361,8 @@ def _run(objective: Objective, param: Parameterization, theta0, weights_batched,
         rollouts_per_grad = gradient_cost(mode, param.n, objective.n_scenarios)
     rollouts_per_grad = float(rollouts_per_grad)
     evaluate = _compile_eval(objective, param, mode, limit)
-    rho_max = limit.rho_max if (limit is not None and param.kind in limit.kinds) else np.inf
+    applies = limit is not None and param.kind in getattr(limit, "kinds", ("ladrc",))
+    rho_max = limit.rho_max if applies else np.inf
 
     def propose(theta, grad, opt_state, scale):
         upd, new_state = jax.vmap(optimizer.update)(grad, opt_state, theta)

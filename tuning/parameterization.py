@@ -425,7 +425,7 @@ def check_start(param: Parameterization, limit: StabilityLimit | None, gains,
         raise ValueError(f"on_unstable={on_unstable!r} is not allowed; choose 'refuse' or"
                          " 'project'")
     param.check_box(gains)
-    if limit is None or param.kind not in limit.kinds:
+    if limit is None or param.kind not in getattr(limit, "kinds", ("ladrc",)):
         return gains
     if hasattr(limit, "constraints"):  # loop constraints: restore feasibility (no rollouts)
         from tuning.constraints import restore
