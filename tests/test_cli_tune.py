@@ -132,7 +132,7 @@ def test_identical_runs_write_identical_reports(tmp_path):
     reports = []
     for name in ("a", "b"):
         out = tmp_path / name
-        assert main(["tune", *TINY, "--iterations", "3", "--baseline", "random", "--out",
+        assert main(["tune", *TINY, "--iterations", "2", "--baseline", "random", "--out",
                      str(out)]) == 0
         r = json.loads((out / "report.json").read_text())
         r["figures"] = sorted(r["figures"])

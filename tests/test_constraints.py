@@ -24,15 +24,20 @@ def setup():
     return obj, param, start
 
 
+_EXACT: dict = {}
+
+
 def _exact(limit, gains):
-    """Exact worst PM and Ms per joint at the limit's envelope points."""
-    pm, ms = [], []
-    for j in range(2):
-        m = jax.vmap(lambda b, j=j: mg.joint_margins(gains, j, b, limit.dt, limit.eso,
-                                                     limit.plant))(limit.b[:, j])
-        pm.append(float(np.min(m.phase_margin_deg)))
-        ms.append(float(np.max(m.ms)))
-    return np.array(pm), np.array(ms)
+    """Exact worst PM and Ms per joint at the limit's envelope points (compiled once)."""
+    if id(limit) not in _EXACT:
+        def margins(g):
+            return [jax.vmap(lambda b, j=j: mg.joint_margins(g, j, b, limit.dt, limit.eso,
+                                                             limit.plant))(limit.b[:, j])
+                    for j in range(2)]
+        _EXACT[id(limit)] = (limit, jax.jit(margins))
+    ms = _EXACT[id(limit)][1](lj.as_arrays(gains))
+    return (np.array([float(np.min(m.phase_margin_deg)) for m in ms]),
+            np.array([float(np.max(m.ms)) for m in ms]))
 
 
 def test_table1_violates_the_default_constraints_and_the_limit_refuses_it(setup):
@@ -42,9 +47,10 @@ def test_table1_violates_the_default_constraints_and_the_limit_refuses_it(setup)
     assert np.all(pm < 40) and np.all(ms < 2)  # Table 1: PM 33.8 / 35.3 deg, Ms 1.76 / 1.68
     rep = lim.report(LAD)
     assert not rep.feasible and np.all(rep.slack["min_phase_margin_deg"] < 0)
-    assert np.all(np.asarray(lim.radius(LAD)) > lim.rho_max)
-    assert not np.isfinite(float(lim.barrier(LAD)))
-    assert not np.isfinite(float(obj(LAD))) and np.isfinite(float(obj(LAD, barrier=False)))
+    assert np.all(np.asarray(jax.jit(lim.radius)(LAD)) > lim.rho_max)
+    assert not np.isfinite(float(jax.jit(lim.barrier)(LAD)))
+    value = jax.jit(obj.__call__, static_argnames="barrier")
+    assert not np.isfinite(float(value(LAD))) and np.isfinite(float(value(LAD, barrier=False)))
 
 
 def test_surrogates_never_flatter(setup):
@@ -64,11 +70,12 @@ def test_restored_start_is_feasible_with_a_finite_barrier(setup):
     pm, ms = _exact(lim, start)
     assert np.all(pm >= 45.0) and np.all(ms <= 2.0)
     assert lim.report(start).feasible
-    assert np.all(np.asarray(lim.radius(start)) < 1.0)
-    b = float(lim.barrier(start))
+    assert np.all(np.asarray(jax.jit(lim.radius)(start)) < 1.0)
+    b = float(jax.jit(lim.barrier)(start))
     assert 0.0 <= b < np.inf
-    assert float(obj(start)) == pytest.approx(float(obj(start, barrier=False)) * (1 + b),
-                                              rel=1e-9)
+    value = jax.jit(obj.__call__, static_argnames="barrier")
+    assert float(value(start)) == pytest.approx(float(value(start, barrier=False)) * (1 + b),
+                                                rel=1e-9)
 
 
 def test_barrier_vanishes_deep_inside():
@@ -77,7 +84,7 @@ def test_barrier_vanishes_deep_inside():
                          constraints=Constraints(min_phase_margin_deg=5.0, max_ms=20.0))
     g = restore(parameterization(LAD), obj.constraint, LAD)
     assert g is LAD  # Table 1 already meets these
-    assert float(obj.constraint.barrier(LAD)) == 0.0
+    assert float(jax.jit(obj.constraint.barrier)(LAD)) == 0.0
 
 
 def test_every_accepted_iterate_is_feasible(setup):

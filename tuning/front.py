@@ -119,20 +119,31 @@ def robustness_front(arm=None, n: int = 256, *, seed: int = 0, reference=None,
     cloud = lj.LADRCGains(jnp.asarray(draw[:, 0], dtype), jnp.asarray(draw[:, 1], dtype),
                           jnp.asarray(draw[:, 2], dtype),
                           jnp.broadcast_to(jnp.asarray(reference.alpha, dtype), (n, 3)))
-    rms = [_tracking(arm, cloud, integrator, eso, dt, chunk)]
-    inv, pm = _robustness(arm, cloud, dt, eso, plant)
-    invs, pms, names = [inv], [pm], [""] * n
-    ref_rms = _tracking(arm, jax.tree_util.tree_map(lambda x: x[None], reference), integrator,
-                        eso, dt, 1)[0]
-    ref_inv = _robustness(arm, jax.tree_util.tree_map(lambda x: x[None], reference), dt, eso,
-                          plant)[0][0]
-    for name, g in named.items():
-        g1 = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype)[None], lj.as_arrays(g))
-        rms.append(_tracking(arm, g1, integrator, eso, dt, 1))
-        i1, p1 = _robustness(arm, g1, dt, eso, plant)
+    # one batch per controller type: the cloud, the reference and the named LADRC designs
+    # together (one compilation), the named PID designs together
+    lad_named = [k for k, g in named.items() if isinstance(g, lj.LADRCGains)]
+    pid_named = [k for k, g in named.items() if not isinstance(g, lj.LADRCGains)]
+
+    def stack(gs):
+        gs = [lj.as_arrays(g) for g in gs]
+        return type(gs[0])(*(jnp.stack([jnp.asarray(f, dtype) for f in fs])
+                             for fs in zip(*gs, strict=True)))
+
+    batch = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), cloud,
+                                   stack([reference] + [named[k] for k in lad_named]))
+    rms_l = _tracking(arm, batch, integrator, eso, dt, chunk)
+    inv_l, pm_l = _robustness(arm, batch, dt, eso, plant)
+    ref_rms, ref_inv = rms_l[n], inv_l[n]
+    keep = np.r_[np.arange(n), np.arange(n + 1, len(inv_l))]
+    rms, invs, pms = [rms_l[keep]], [inv_l[keep]], [pm_l[keep]]
+    names = [""] * n + lad_named
+    if pid_named:
+        pb = stack([named[k] for k in pid_named])
+        rms.append(_tracking(arm, pb, integrator, eso, dt, chunk))
+        i1, p1 = _robustness(arm, pb, dt, eso, plant)
         invs.append(i1)
         pms.append(p1)
-        names.append(name)
+        names += pid_named
     rms, inv, pm = np.concatenate(rms), np.concatenate(invs), np.concatenate(pms)
     track = np.mean(rms, axis=1)
     beats = np.all(rms < ref_rms[None], axis=1) & (inv > ref_inv)
