@@ -180,13 +180,6 @@ class MarginLimit(StabilityLimit):
             slack[name] = jnp.where(stable, s, -1.0)
         return values, slack, stable, radius
 
-    def min_slack(self, gains):
-        """(2,) smallest slack per joint (+inf with no constraint; -1 where unstable)."""
-        _, slack, stable, _ = self.values_and_slack(gains)
-        if not slack:
-            return jnp.where(stable, jnp.inf, -1.0)
-        return jnp.min(jnp.stack(list(slack.values())), axis=0)
-
     def radius(self, gains):
         """(2,) feasibility index: the spectral radius where the constraints hold, else
         rho_max (1 + violation) > rho_max (module docstring)."""
@@ -282,11 +275,10 @@ def restore(param, limit: MarginLimit, gains, steps: int = 300, lr: float = 0.05
     """
     from tuning.fit import default_optimizer, fit
     from tuning.objective import CustomObjective
-    from tuning.parameterization import StabilityLimit as _SL
 
     if limit.report(gains).feasible:
         return gains
-    stab = _SL(limit.arms, limit.dt, limit.eso, limit.plant)
+    stab = StabilityLimit(limit.arms, limit.dt, limit.eso, limit.plant)
     if param.kind != "ladrc":
         stab = None
     obj = CustomObjective(lambda g, w: limit.violation(g), cost=0, names=("margins",))
