@@ -3,6 +3,7 @@
 # first: XLA_FLAGS must be set before anything makes JAX create its backend
 from ladrc_jax import xla_options  # noqa: F401
 from ladrc_jax.dynamics import (
+                                base_coefficients,
                                 bias_forces,
                                 forward_dynamics,
                                 inertia_coefficients,
@@ -36,6 +37,18 @@ from ladrc_jax.planner import OctagonPlan, Reference, octagon_reference, quintic
 
 __version__ = "0.1.0"
 from ladrc_jax.controllers import Controller, LADRCState, PIDState, ladrc, ladrc_law, pid
+from ladrc_jax.files import (
+                                PLAN_KINDS,
+                                FileFormatError,
+                                load_arm,
+                                load_gains,
+                                load_plan,
+                                load_scenario,
+                                save_arm,
+                                save_gains,
+                                save_plan,
+                                save_scenario,
+)
 from ladrc_jax.metrics import METRIC_KEYS, metric_arrays, tracking_loss, tracking_metrics
 from ladrc_jax.observer import ESO_METHODS, continuous_eso, discrete_eso, leso_gains
 from ladrc_jax.rollout import (

@@ -55,11 +55,31 @@ class ArmCoefficients(NamedTuple):
 
 
 def arm_coefficients(arm: ArmParams) -> ArmCoefficients:
-    """``ArmCoefficients`` of ``arm`` (inertia_coefficients plus the armature)."""
+    """``ArmCoefficients`` of ``arm``: inertia_coefficients plus the armature, or, when
+    ``arm.base`` is given, those base coefficients plus the payload's terms."""
+    if arm.base is not None:
+        p1, p2, p3, p4, p5 = inertia_coefficients(
+            arm._replace(m1=0.0 * arm.m1, m2=0.0 * arm.m2))  # the payload's share alone
+        m11, m11_c, m12, m22, a4, a5 = (arm.base[i] for i in range(6))
+        a2 = m11_c + p2
+        return ArmCoefficients(m11=m11 + p1, m11_c=a2, m12=m12 + p3, m12_c=0.5 * a2,
+                               m22=m22 + p3, a2=a2, a4=a4 + p4, a5=a5 + p5)
     a1, a2, a3, a4, a5 = inertia_coefficients(arm)
     j1, j2 = arm.armature[0], arm.armature[1]
     return ArmCoefficients(m11=a1 + j1, m11_c=a2, m12=a3, m12_c=0.5 * a2,
                            m22=a3 + j2, a2=a2, a4=a4, a5=a5)
+
+
+def base_coefficients(arm: ArmParams):
+    """The (6,) identifiable coefficients (m11, m11_c, m12, m22, a4, a5) of the unloaded arm.
+
+    ``arm.base`` when given, else the rod model's with the armature (payload left out):
+    m11 = a1 + J1, m11_c = a2, m12 = a3, m22 = a3 + J2, a4, a5 (kg m^2 x 4, N m x 2).
+    """
+    if arm.base is not None:
+        return jnp.asarray(arm.base)
+    c = arm_coefficients(arm._replace(payload=0.0 * arm.payload))
+    return jnp.stack([jnp.asarray(v) for v in (c.m11, c.m11_c, c.m12, c.m22, c.a4, c.a5)])
 
 
 def _trig(q1, q2):
@@ -182,7 +202,8 @@ def kinetic_energy(arm: ArmParams, q, qd):
 
 def potential_energy(arm: ArmParams, q):
     """Gravitational potential energy (J), zero with both links horizontal; shape (...)."""
-    _, _, _, a4, a5 = inertia_coefficients(arm)
+    c = arm_coefficients(arm)
+    a4, a5 = c.a4, c.a5
     q = jnp.asarray(q)
     return -a4 * jnp.cos(q[..., 0]) - a5 * jnp.cos(q[..., 0] + q[..., 1])
 

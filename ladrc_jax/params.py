@@ -38,6 +38,24 @@ class ArmParams(NamedTuple):
     armature : (2,) float
         Reflected actuator inertia (J1, J2) added to M11 and M22 (kg m^2).
         ``(0, 0)`` is the bare arm of Table 2.
+    base : None or (6,) float
+        Identifiable coefficients of the unloaded arm, armature included,
+        ``(m11, m11_c, m12, m22, a4, a5)`` (kg m^2 x 4, N m x 2) in the notation of
+        ``dynamics.ArmCoefficients``: M11 = m11 + m11_c cos(theta2),
+        M12 = m12 + m11_c / 2 cos(theta2), M22 = m22, Coriolis coefficient a2 = m11_c,
+        G1 = a4 sin(theta1) + a5 sin(theta1 + theta2), G2 = a5 sin(theta1 + theta2).
+        When given it replaces the rod model: m1, m2 and armature are then ignored by the
+        dynamics; l1, l2 still give the kinematics and ``payload`` still adds on top.
+    viscous : None or (2,) float
+        Viscous joint friction (N m s/rad), opposing qd.
+    coulomb : None or (2,) float
+        Coulomb joint friction (N m), as coulomb tanh(qd / friction_vel) with the
+        scenario's ``friction_vel``.
+    tau_offset : None or (2,) float
+        Constant torque the actuators add to the commanded one (N m).
+
+    The optional fields default to ``None`` (no pytree leaves), so arms that do not use
+    them have exactly the leaves, and give exactly the results, they had before.
     """
 
     m1: Any = 0.85
@@ -47,6 +65,14 @@ class ArmParams(NamedTuple):
     g: Any = 9.81
     payload: Any = 0.0
     armature: Any = DEFAULT_ARMATURE
+    base: Any = None
+    viscous: Any = None
+    coulomb: Any = None
+    tau_offset: Any = None
+
+
+BASE_FIELDS = ("m11", "m11_c", "m12", "m22", "a4", "a5")
+BASE_UNITS = ("kg m^2", "kg m^2", "kg m^2", "kg m^2", "N m", "N m")
 
 
 class LADRCGains(NamedTuple):
@@ -97,8 +123,10 @@ _PAPER_GAINS = {
 
 
 def as_arrays(params: NamedTuple) -> NamedTuple:
-    """Return ``params`` with every field converted to a JAX array (default float dtype)."""
-    return type(params)(*(jnp.asarray(f, dtype=jnp.result_type(float)) for f in params))
+    """Return ``params`` with every field converted to a JAX array (default float dtype);
+    ``None`` fields (an arm's unused optional terms) stay ``None``."""
+    dtype = jnp.result_type(float)
+    return type(params)(*(None if f is None else jnp.asarray(f, dtype=dtype) for f in params))
 
 
 def paper_gains(which: str = "simulation") -> tuple[LADRCGains, PIDGains]:
@@ -156,7 +184,35 @@ def check_arm(arm: ArmParams) -> ArmParams:
     check_range("ArmParams.payload", arm.payload, 0.0, lo_open=False)
     _values("ArmParams.armature", arm.armature, (2,))
     check_range("ArmParams.armature", arm.armature, 0.0, lo_open=False)
+    if arm.base is not None:
+        _check_base(np.asarray(_values("ArmParams.base", arm.base, (6,))))
+    for field in ("viscous", "coulomb"):
+        if getattr(arm, field) is not None:
+            _values(f"ArmParams.{field}", getattr(arm, field), (2,))
+            check_range(f"ArmParams.{field}", getattr(arm, field), 0.0, lo_open=False)
+    if arm.tau_offset is not None:
+        off = _values("ArmParams.tau_offset", arm.tau_offset, (2,))
+        if not np.all(np.isfinite(off)):
+            raise ValueError(f"ArmParams.tau_offset={off.tolist()} is out of range; allowed"
+                             " finite (N m)")
     return arm
+
+
+def _check_base(base: np.ndarray) -> None:
+    """M(theta2) of the base coefficients positive definite for every theta2.
+
+    det M = (m11 + m11_c c) m22 - (m12 + m11_c c / 2)^2 is concave in c = cos(theta2),
+    so it is positive on [-1, 1] when it is positive at c = -1 and c = 1.
+    """
+    if not np.all(np.isfinite(base)):
+        raise ValueError(f"ArmParams.base={base.tolist()} is out of range; allowed finite")
+    m11, m11_c, m12, m22, _, _ = base
+    c = np.array([-1.0, 1.0])
+    det = (m11 + m11_c * c) * m22 - (m12 + 0.5 * m11_c * c) ** 2
+    if not (m22 > 0 and np.all(m11 + m11_c * c > 0) and np.all(det > 0)):
+        raise ValueError(
+            f"ArmParams.base={np.round(base, 8).tolist()} is out of range; allowed m22 > 0,"
+            " m11 - |m11_c| > 0 and det M > 0 at cos(theta2) = +-1 (M positive definite)")
 
 
 def hurwitz3(alpha: Any) -> bool:

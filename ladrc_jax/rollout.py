@@ -150,7 +150,7 @@ def closed_loop(arm, gains, s: sc.Scenario, *, dt, integrator="rk4", substeps=1,
     """
     controller = make_controller(gains, dt, eso)
     coef = arm_coefficients(plant_arm(arm, s))  # constants of the plant, computed once
-    sense, act, fric = sc.sensor(s), sc.actuator(s), sc.friction_model(s)
+    sense, act, fric = sc.sensor(s), sc.actuator(s), sc.friction_model(s, arm)
     b0 = gains.b0 if isinstance(gains, LADRCGains) else jnp.zeros(2, jnp.result_type(float))
 
     def init(q0, noise0):

@@ -179,13 +179,25 @@ def actuator(s: Scenario):
     return apply
 
 
-def friction_model(s: Scenario):
-    """The friction torque ``torque(qd)`` (N m), (2,) from (2,) velocities (rad/s), with its
-    constants computed once: viscous qd + coulomb tanh(qd / friction_vel)."""
+def friction_model(s: Scenario, arm=None):
+    """The resisting joint torque ``torque(qd)`` (N m), (2,) from (2,) velocities (rad/s),
+    with its constants computed once: viscous qd + coulomb tanh(qd / friction_vel).
+
+    With ``arm`` (an ``ArmParams``), its own ``viscous`` and ``coulomb`` add to the
+    scenario's (same ``friction_vel``) and its ``tau_offset`` enters with a minus sign (the
+    plant sees u + d - torque(qd)). Terms the arm leaves ``None`` add nothing, so an arm
+    without them gives exactly the scenario's torque.
+    """
     inv_vel = 1.0 / s.friction_vel
+    viscous, coulomb, offset = s.viscous, s.coulomb, None
+    if arm is not None:
+        viscous = viscous if arm.viscous is None else viscous + arm.viscous
+        coulomb = coulomb if arm.coulomb is None else coulomb + arm.coulomb
+        offset = arm.tau_offset
 
     def torque(qd):
-        return s.viscous * qd + s.coulomb * jnp.tanh(qd * inv_vel)
+        t = viscous * qd + coulomb * jnp.tanh(qd * inv_vel)
+        return t if offset is None else t - offset
 
     return torque
 

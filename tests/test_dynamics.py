@@ -120,3 +120,37 @@ def test_measured_convergence_order(method, order):
             for h in dts]
     slope = np.polyfit(np.log(dts), np.log(errs), 1)[0]
     assert abs(slope - order) < 0.15, (slope, errs)
+
+
+def _lagrangian_base(arm):
+    """(m11, m11_c, m12, m22, a4, a5) of the unloaded ``arm`` read off the Lagrangian model:
+    M(theta2 = +-pi/2) gives the constant parts, M(0) - M(pi/2) the cos(theta2) ones, and the
+    gravity torque at theta1 = pi/2 (theta2 = 0 / -pi/2) gives a4 + a5 and a4."""
+    unloaded = arm._replace(payload=0.0)
+    kinetic, potential = _lagrangian_parts(unloaded)
+    mass = jax.hessian(kinetic, argnums=1)
+    z = jnp.zeros(2)
+    m90, m0 = mass(jnp.array([0.0, np.pi / 2]), z), mass(jnp.zeros(2), z)
+    g_straight = jax.grad(potential)(jnp.array([np.pi / 2, 0.0]))
+    g_bent = jax.grad(potential)(jnp.array([np.pi / 2, -np.pi / 2]))
+    a5, a4 = g_straight[1], g_bent[0]
+    return np.array([m90[0, 0], m0[0, 0] - m90[0, 0], m90[0, 1], m90[1, 1], a4, a5])
+
+
+@pytest.mark.parametrize("arm", ARMS[2:])
+def test_base_coefficients_replace_the_rod_model(arm):
+    """An arm given by its base coefficients (read off an independent Lagrangian model, the
+    rod masses then set to nonsense) moves like the rod arm, payload added on top."""
+    base = _lagrangian_base(arm)
+    np.testing.assert_allclose(lj.base_coefficients(arm), base, rtol=1e-12, atol=1e-15)
+    loaded = arm._replace(payload=0.4)
+    by_base = loaded._replace(base=tuple(base), m1=9.0, m2=7.0, armature=(1.0, 2.0))
+    rng = np.random.default_rng(3)
+    q, qd, tau = rng.uniform(-3, 3, (20, 2)), rng.uniform(-4, 4, (20, 2)), rng.uniform(-2, 2,
+                                                                                      (20, 2))
+    qdd_ref, M_ref = jax.vmap(lambda *a: _lagrange_qdd(loaded, *a))(q, qd, tau)
+    np.testing.assert_allclose(lj.mass_matrix(by_base, q), M_ref, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(lj.forward_dynamics(by_base, q, qd, tau), qdd_ref, rtol=1e-9,
+                               atol=1e-9)
+    np.testing.assert_allclose(lj.potential_energy(by_base, q), lj.potential_energy(loaded, q),
+                               rtol=1e-12)

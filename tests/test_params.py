@@ -1,3 +1,4 @@
+import jax
 import numpy as np
 import pytest
 
@@ -62,3 +63,42 @@ def test_hurwitz_routh_test():
     assert hurwitz3((3, 3, 1))  # (s + 1)^3
     assert not hurwitz3((1, 1, 2))  # a1 a2 < a3
     assert not hurwitz3((-3, 3, 1))
+
+
+def test_optional_arm_terms_add_no_leaves():
+    """Arms that leave base / friction / offset out have the leaves they always had."""
+    assert len(jax.tree_util.tree_leaves(lj.ArmParams())) == 8  # armature is a pair
+    arm = lj.ArmParams(viscous=(0.1, 0.2))
+    assert len(jax.tree_util.tree_leaves(arm)) == 10
+    assert lj.as_arrays(lj.ArmParams()).base is None
+
+
+@pytest.mark.parametrize("kw,pattern", [
+    ({"base": (0.1, 0.2, 0.01, 0.05, 1.0, 0.1)}, r"ArmParams.base=.*positive definite"),
+    ({"base": (0.1, 0.02, 0.01)}, r"ArmParams.base: shape \(3,\)"),
+    ({"viscous": (-0.1, 0.0)}, r"ArmParams.viscous=\[-0.1\] is out of range"),
+    ({"coulomb": (0.1,)}, r"ArmParams.coulomb: shape \(1,\)"),
+    ({"tau_offset": (np.inf, 0.0)}, r"ArmParams.tau_offset=.*finite"),
+])
+def test_bad_optional_arm_terms(kw, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        lj.check_arm(lj.ArmParams(**kw))
+
+
+def test_base_positive_definite_check_matches_eigenvalues():
+    """The endpoint test of det M agrees with eigenvalues of M over a dense theta2 grid."""
+    rng = np.random.default_rng(0)
+    th = np.linspace(-np.pi, np.pi, 721)
+    for _ in range(200):
+        base = np.concatenate([rng.uniform(-0.05, 0.1, 4), [1.0, 0.2]])
+        m11, m11_c, m12, m22 = base[:4]
+        c = np.cos(th)
+        M = np.stack([np.stack([m11 + m11_c * c, m12 + m11_c / 2 * c], -1),
+                      np.stack([m12 + m11_c / 2 * c, np.full_like(c, m22)], -1)], -2)
+        pd = bool(np.all(np.linalg.eigvalsh(M) > 0))
+        try:
+            lj.check_arm(lj.ArmParams(base=tuple(base)))
+            ok = True
+        except ValueError:
+            ok = False
+        assert ok == pd, base

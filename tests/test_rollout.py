@@ -181,3 +181,22 @@ def test_zoh_requires_binomial_alpha(short_ref):
     with pytest.raises(ValueError, match="alpha=.*eso='zoh'"):
         lj.simulate(ARM, odd, short_ref)
     assert not bool(lj.simulate(ARM, odd, short_ref, eso="euler").diverged)
+
+
+def test_arm_friction_and_offset_act_like_the_scenarios(short_ref):
+    """The arm's own viscous / Coulomb friction is the scenario's friction, and its torque
+    offset is a disturbance held from t = 0; both add to what the scenario has."""
+    lad, _ = lj.paper_gains()
+    fr = dict(viscous=(0.02, 0.01), coulomb=(0.05, 0.02))
+    by_scen = lj.simulate(ARM, lad, short_ref, lj.scenario("nominal", **fr))
+    by_arm = lj.simulate(ARM._replace(**fr), lad, short_ref)
+    np.testing.assert_allclose(by_arm.q, by_scen.q, rtol=0, atol=1e-13)
+    half = {k: tuple(np.asarray(v) / 2) for k, v in fr.items()}
+    both = lj.simulate(ARM._replace(**half), lad, short_ref, lj.scenario("nominal", **half))
+    np.testing.assert_allclose(both.q, by_scen.q, rtol=0, atol=1e-13)
+    off = (0.3, -0.1)
+    held = lj.scenario("nominal", dist_t=[0.0], dist_len=[1e9], dist_amp=[off])
+    by_dist = lj.simulate(ARM, lad, short_ref, held)
+    by_off = lj.simulate(ARM._replace(tau_offset=off), lad, short_ref)
+    np.testing.assert_allclose(by_off.q, by_dist.q, rtol=0, atol=1e-13)
+    assert np.abs(np.asarray(by_off.q - lj.simulate(ARM, lad, short_ref).q)).max() > 1e-6
