@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ladrc_jax.cli_files import add_file_options, arm_from_args, reference_from_args, start_gains
+
 DEMO_SCENARIOS = ("nominal", "payload", "corner_steps", "edge_steps")
 PAPER_TABLES = ("simulation", "experiment")
 LADRC_KEYS, PID_KEYS = ("wc", "wo", "b0"), ("kp", "ki", "kd")
@@ -81,17 +83,19 @@ def _add_demo(sub) -> None:
     p.add_argument("--out", type=Path, default=Path("demo_out"), help="output directory")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     _sim_options(p)
+    add_file_options(p, gains=True)
     p.set_defaults(func=run_demo)
 
 
 def gains_source(text: str):
-    """``--gains``: a table name (``simulation``, ``experiment``) or a JSON file (a Path)."""
+    """``--gains``: a table name (``simulation``, ``experiment``) or a gains file (a Path):
+    TOML (``ladrc_jax.files``) or JSON."""
     if text in PAPER_TABLES:
         return text
     path = Path(text)
     if not path.is_file():
         raise argparse.ArgumentTypeError(
-            f"{text!r} is neither {' nor '.join(PAPER_TABLES)} nor an existing JSON file")
+            f"{text!r} is neither {' nor '.join(PAPER_TABLES)} nor an existing gains file")
     return path
 
 
@@ -100,7 +104,8 @@ def _gain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=("ladrc", "pid"), default=None,
                    help="controller (default: the gains file's kind, else ladrc)")
     p.add_argument("--gains", type=gains_source, default="simulation", metavar="SOURCE",
-                   help="start from Table 1 (simulation), Table 3 (experiment) or a JSON file:"
+                   help="start from Table 1 (simulation), Table 3 (experiment), a gains TOML"
+                   " file (docs/files.md; tune writes one) or a JSON file:"
                    ' {"wc": [..], "wo": [..], "b0": [..]} (or kp, ki, kd, tf for PID) or a'
                    " tuning report.json (its final gains)")
     two = dict(nargs=2, metavar=("J1", "J2"))
@@ -119,11 +124,26 @@ def _add_simulate(sub) -> None:
     p = sub.add_parser("simulate", help="one rollout; prints metrics",
                        description="Simulate one controller in one scenario and print metrics.")
     _gain_options(p)
-    p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
+    p.add_argument("--scenario", type=scenario_source(SCENARIOS), default="nominal",
+                   metavar="NAME|FILE", help=f"one of {', '.join(SCENARIOS)} or a scenario"
+                   " file (TOML, docs/files.md)")
     p.add_argument("--payload", type=nonneg_float, help="tip payload (kg); overrides scenario")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     _sim_options(p)
+    add_file_options(p)
     p.set_defaults(func=run_simulate)
+
+
+def scenario_source(names):
+    """``--scenario``: one of ``names`` or an existing scenario file (a Path)."""
+    def parse(text: str):
+        if text in names:
+            return text
+        if Path(text).is_file():
+            return Path(text)
+        raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from"
+                                         f" {', '.join(names)}, or give a scenario file)")
+    return parse
 
 
 def finite_float(text: str) -> float:
@@ -158,6 +178,7 @@ def _add_analyze(sub) -> None:
     p.add_argument("--out", type=Path, default=Path("analyze_out"),
                    help="output directory (default analyze_out)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    add_file_options(p)
     p.set_defaults(func=run_analyze)
 
 
@@ -197,6 +218,13 @@ def load_gains_file(path: Path):
     whose gains are at ``report["final"]["gains"]``. Errors name the file and the key."""
     from ladrc_jax.params import LADRCGains, PIDGains, check_gains
 
+    if Path(path).suffix.lower() == ".toml":
+        from ladrc_jax.files import load_gains
+
+        try:
+            return load_gains(path)
+        except ValueError as exc:
+            raise UsageError(f"argument --gains: {exc}") from None
     try:
         data = json.loads(Path(path).read_text())
     except OSError as exc:
@@ -286,16 +314,22 @@ def _metric_lines(m: dict) -> str:
 def run_simulate(args) -> int:
     import ladrc_jax as lj
 
-    arm = lj.ArmParams()
-    if args.armature is not None:
-        arm = arm._replace(armature=tuple(args.armature))
+    arm = arm_from_args(args)
     gains = _gains_from_args(args)
-    over = {} if args.payload is None else {"payload": args.payload}
-    scen = lj.scenario(args.scenario, **over)
-    ref = lj.octagon_reference(arm, dt=args.dt)
+    if isinstance(args.scenario, Path):
+        try:
+            scen = lj.load_scenario(args.scenario)
+        except ValueError as exc:
+            raise UsageError(f"argument --scenario: {exc}") from None
+        if args.payload is not None:
+            scen = scen._replace(payload=np.asarray(args.payload, scen.payload.dtype))
+    else:
+        over = {} if args.payload is None else {"payload": args.payload}
+        scen = lj.scenario(args.scenario, **over)
+    ref = reference_from_args(args, arm, args.dt)
     out = lj.simulate(arm, gains, ref, scen, dt=args.dt, integrator=args.integrator, eso=args.eso)
     m = lj.tracking_metrics(out)
-    m = {"controller": args.controller, "scenario": args.scenario, **m}
+    m = {"controller": args.controller, "scenario": str(args.scenario), **m}
     if m["diverged"]:
         print(f"ladrc-jax: warning: the simulation diverged at t = {m['diverged_time_s']:.3f} s;"
               " error metrics are reported as null", file=sys.stderr)
@@ -332,9 +366,11 @@ def run_demo(args) -> int:
     from ladrc_jax.plots import error_figure, tracking_figure
 
     t0 = time.perf_counter()
-    arm = lj.ArmParams()
-    ref = lj.octagon_reference(arm, dt=args.dt)
-    lad, pid = lj.paper_gains("simulation")
+    arm = arm_from_args(args)
+    ref = reference_from_args(args, arm, args.dt)
+    lad, pid = start_gains(args.gains)
+    title = {"simulation": "Table 1", "experiment": "Table 3"}.get(str(args.gains),
+                                                                   Path(args.gains).name)
     results, figures = {}, []
     for name in tqdm(DEMO_SCENARIOS, desc="demo", unit="scenario", file=sys.stderr,
                      disable=None):
@@ -344,7 +380,7 @@ def run_demo(args) -> int:
         results[name] = {k: lj.tracking_metrics(v) for k, v in runs.items()}
         events = np.asarray(scen.dist_t) if np.size(scen.dist_t) else None
         figures.append((f"tracking_{name}.png",
-                        tracking_figure(runs, f"{name}: Table 1 LADRC vs PID", events)))
+                        tracking_figure(runs, f"{name}: {title} LADRC vs PID", events)))
         figures.append((f"error_{name}.png", error_figure(runs, f"{name}: |error|", events)))
     out = args.out
     for fname, fig in figures:
@@ -352,6 +388,7 @@ def run_demo(args) -> int:
         plt.close(fig)
     meta = {"gains": {"LADRC": lad._asdict(), "PID": pid._asdict()}, "dt": args.dt,
             "integrator": args.integrator, "eso": args.eso, "arm": arm._asdict(),
+            "gains_source": str(args.gains), "plan": None if args.plan is None else str(args.plan),
             "wall_time_s": time.perf_counter() - t0}
     write_json(out / "metrics.json", {"results": results, "config": meta})
     if args.json:
@@ -432,26 +469,25 @@ def _run_analyze(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    import ladrc_jax as lj
     from ladrc_jax.analysis import analyze_with_figures
     from ladrc_jax.io import json_safe, save_figure, write_json
     from ladrc_jax.plots import margin_figures
 
     if args.dt > 0.05:
         raise UsageError(f"argument --dt: {args.dt} is out of range; allowed (0, 0.05]")
-    arm = lj.ArmParams()
-    if args.armature is not None:
-        arm = arm._replace(armature=tuple(args.armature))
+    arm = arm_from_args(args)
     gains = _gains_from_args(args)
+    reference = None if args.plan is None else reference_from_args(args, arm, args.dt)
     if (args.controller == "ladrc" and args.eso == "zoh"
             and not np.allclose(np.asarray(gains.alpha, float), (3.0, 3.0, 1.0))):
         raise UsageError(f"argument --eso: zoh needs alpha = (3, 3, 1), the gains have alpha ="
                          f" {np.asarray(gains.alpha, float).tolist()} (use --eso euler)")
     report, curves = analyze_with_figures(arm, gains, args.dt, args.eso, args.payload,
-                                          args.theta2)
+                                          args.theta2, reference=reference)
     source = str(args.gains)
     report["config"].update({"gains_source": source,
                              "theta2_source": "--theta2" if args.theta2 else
+                             f"--plan {args.plan}" if args.plan else
                              "default octagon reference (margins.envelope)"})
     out = args.out
     kind = args.controller.upper()

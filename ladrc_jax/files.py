@@ -509,13 +509,13 @@ def clik_options(t: Table) -> dict:
     return opts
 
 
-OCTAGON_KEYS = (
-    ("center", "m", (2,)),
-    ("radius", "m", ()),
-    ("approach_time", "s", ()),
-    ("segment_time", "s", ()),
-    ("hold_time", "s", ()),
-    ("start_angle", "rad", ()),
+OCTAGON_KEYS = (  # key, unit, shape, bounds
+    ("center", "m", (2,), {}),
+    ("radius", "m", (), dict(lo=0.0, lo_open=True)),
+    ("approach_time", "s", (), dict(lo=0.0, lo_open=True)),
+    ("segment_time", "s", (), dict(lo=0.0, lo_open=True)),
+    ("hold_time", "s", (), dict(lo=0.0)),
+    ("start_angle", "rad", (), {}),
 )
 
 
@@ -524,9 +524,13 @@ def _octagon(t: Table, arm: ArmParams, dt: float, path: Path):
 
     t.allow(["kind", *(k for k, *_ in OCTAGON_KEYS), *(k for k, _ in CLIK_KEYS)])
     geo = {}
-    for key, unit, shape in OCTAGON_KEYS:
+    for key, unit, shape, bounds in OCTAGON_KEYS:
         if t.has(key):
-            geo[key] = tuple(t.numbers(key, unit, shape)) if shape else t.number(key, unit)
+            geo[key] = (
+                tuple(t.numbers(key, unit, shape, **bounds))
+                if shape
+                else t.number(key, unit, **bounds)
+            )
     return octagon_reference(arm, dt, plan=OctagonPlan(**geo), **clik_options(t))
 
 

@@ -148,3 +148,17 @@ def test_constraints_no_design_can_meet_exit_2_naming_them(tmp_path, capsys):
     assert len(err.splitlines()) == 1
     assert "min_phase_margin_deg=89.0" in err and "best value reached" in err
     assert "nan" not in err.lower()
+
+
+def test_final_gains_file_loads_back(full_run):
+    """tune writes its final gains as a gains file; it loads to the report's final gains and
+    simulate takes it as --gains."""
+    import ladrc_jax as lj
+
+    out, r = full_run
+    assert r["gains_file"] == "gains.toml"
+    g = lj.load_gains(out / "gains.toml")
+    assert isinstance(g, lj.LADRCGains)
+    for k in ("wc", "wo", "b0"):
+        np.testing.assert_array_equal(np.asarray(getattr(g, k)), r["final"]["gains"][k])
+    assert main(["simulate", "--gains", str(out / "gains.toml"), "--dt", "0.001"]) == 0

@@ -46,6 +46,7 @@ LOST_ERROR_M = 0.05
 def register(subparsers) -> None:
     """Add the `sweep` parser to the ladrc-jax command line."""
     from ladrc_jax.cli import positive_float
+    from ladrc_jax.cli_files import add_file_options
     from ladrc_jax.observer import ESO_METHODS
     from ladrc_jax.rollout import INTEGRATORS
     from ladrc_jax.scenarios import SCENARIOS
@@ -62,8 +63,7 @@ def register(subparsers) -> None:
     p.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="plant integrator")
     p.add_argument("--dt", type=positive_float, default=None,
                    help="control period (s); default 0.001")
-    p.add_argument("--gains", choices=("simulation", "experiment"), default="simulation",
-                   help="base gains: Table 1 (simulation) or Table 3 (experiment)")
+    add_file_options(p, gains=True)
     p.add_argument("--armature", type=_nonneg, nargs=2, metavar=("J1", "J2"),
                    help="reflected actuator inertia (kg m^2); 0 0 is the bare arm")
     p.add_argument("--segment-time", type=positive_float, default=None,
@@ -338,7 +338,8 @@ def tracking_figure(result):
 
 
 def run(args) -> int:
-    from ladrc_jax.cli import UsageError
+    from ladrc_jax.cli import UsageError, load_gains_file
+    from ladrc_jax.cli_files import arm_from_args, reference_from_args, start_gains
 
     if args.float64:
         import jax
@@ -357,15 +358,21 @@ def run(args) -> int:
     if "dt" in names and args.dt is not None:
         raise UsageError("argument --dt: not allowed together with --grid dt=...")
     dt = 1e-3 if args.dt is None else args.dt
-    arm = lj.ArmParams()
-    if args.armature is not None:
-        arm = arm._replace(armature=tuple(args.armature))
+    arm = arm_from_args(args)
     plan = lj.OctagonPlan() if args.segment_time is None else lj.OctagonPlan(
         segment_time=args.segment_time, hold_time=0.0)
-    gains = lj.paper_gains(args.gains)[0]
+    if args.plan is not None and args.segment_time is not None:
+        raise UsageError("argument --segment-time: not allowed together with --plan")
+    reference = None if args.plan is None else (
+        lambda dt_v: reference_from_args(args, arm, dt_v))
+    gains = start_gains(args.gains)[0]
+    if isinstance(args.gains, Path) and not isinstance(load_gains_file(args.gains),
+                                                       lj.LADRCGains):
+        raise UsageError(f"argument --gains: {args.gains} holds PID gains; sweep takes LADRC"
+                         " gains")
     t0 = time.perf_counter()
     result = sw.sweep(axes, mode="list" if args.list else "grid", arm=arm, gains=gains,
-                      scenario=args.scenario, plan=plan, dt=dt, eso=args.eso,
+                      scenario=args.scenario, plan=plan, reference=reference, dt=dt, eso=args.eso,
                       integrator=args.integrator, steady_start=args.steady_start,
                       chunk_size=args.chunk, jacobian_samples=args.jacobian_samples)
     wall = time.perf_counter() - t0

@@ -38,6 +38,7 @@ def _int_type(lo: int):
 def register(subparsers) -> None:
     """Add the `tune` parser to the ladrc-jax command line."""
     from ladrc_jax.cli import nonneg_float, positive_float
+    from ladrc_jax.cli_files import add_file_options
     from ladrc_jax.observer import ESO_METHODS
     from ladrc_jax.rollout import INTEGRATORS
     from tuning.objective import DEFAULT_SCENARIOS, TUNING_PLAN
@@ -65,8 +66,7 @@ def register(subparsers) -> None:
     p.add_argument("--front-designs", type=_int_type(1), default=256, metavar="N",
                    help="with --pareto: random designs (x/÷ 3 around Table 1) on the tracking"
                    " vs envelope 1/Ms figure front.png (default: %(default)s)")
-    p.add_argument("--gains", choices=("simulation", "experiment"), default="simulation",
-                   help="start from Table 1 (simulation) or Table 3 (experiment) gains")
+    add_file_options(p, gains=True)
     p.add_argument("--mode", choices=("auto", "forward", "reverse"), default="forward",
                    help="gradient mode (default: %(default)s; auto times both once and keeps"
                    " the faster, so two runs may differ)")
@@ -149,6 +149,7 @@ def run(args) -> int:
 
     import ladrc_jax as lj
     from ladrc_jax.cli import UsageError
+    from ladrc_jax.cli_files import arm_from_args, reference_from_args, start_gains
     from tuning import report as rp
     from tuning.baselines import grid_search, random_search
     from tuning.constraints import ConstraintError, Constraints
@@ -164,9 +165,7 @@ def run(args) -> int:
         raise UsageError(f"argument --resume: no checkpoint {str(ckpt)!r} to resume from")
     if out.exists() and not out.is_dir():
         raise UsageError(f"argument --out: {str(out)!r} exists and is not a directory")
-    arm = lj.ArmParams()
-    if args.armature is not None:
-        arm = arm._replace(armature=tuple(args.armature))
+    arm = arm_from_args(args)
     plan = TUNING_PLAN._replace(approach_time=args.approach_time,
                                 segment_time=args.segment_time)
     config = ObjectiveConfig(integrator=args.integrator, eso=args.eso,
@@ -176,16 +175,19 @@ def run(args) -> int:
         min_gain_margin_up_db=args.min_gain_margin_up,
         min_gain_margin_down_db=args.min_gain_margin_down,
         max_noise_to_torque=args.max_noise_gain, b_uncertainty=args.robust or 1.0)
-    key = (tuple(np.ravel(np.concatenate([np.ravel(np.asarray(x, float)) for x in arm]))),
-           tuple(args.scenarios), args.seed, plan, config, constraints)
+    key = (tuple(np.ravel(np.concatenate([np.ravel(np.asarray(x, float)) for x in arm
+                                          if x is not None]))),
+           tuple(args.scenarios), args.seed, plan, config, constraints, str(args.plan))
     if key not in _OBJECTIVES:  # repeated runs in one process reuse the compiled objective
         _OBJECTIVES.clear()
+        ref = reference_from_args(args, arm, config.dt,
+                                  lambda: lj.octagon_reference(arm, dt=config.dt, plan=plan))
         obj = make_objective(arm, scenarios=args.scenarios, seed=args.seed, plan=plan,
-                             config=config, constraints=constraints)
+                             config=config, constraints=constraints, reference=ref)
         _OBJECTIVES[key] = {"objective": obj, "heldout": make_heldout(obj, args.seed + 1000)}
     cached = _OBJECTIVES[key]
     objective, heldout = cached["objective"], cached["heldout"]
-    lad, pid = lj.paper_gains(args.gains)
+    lad, pid = start_gains(args.gains)
     init = lad if args.controller == "ladrc" else pid
     def setup(kind, gains):
         if (kind, args.gains) not in cached:
@@ -203,7 +205,7 @@ def run(args) -> int:
     start = feasible_start(args.controller, init, param, limit)
     start = type(start)(*(jnp.asarray(f) for f in start))
     meta = {"controller": args.controller, "scenarios": list(objective.names), "lr": args.lr,
-            "seed": args.seed, "gains": args.gains, "on_unstable": args.on_unstable,
+            "seed": args.seed, "gains": str(args.gains), "on_unstable": args.on_unstable,
             "armature": np.asarray(arm.armature, float).tolist(), "plan": plan._asdict(),
             "integrator": args.integrator, "eso": args.eso}
 
@@ -290,7 +292,7 @@ def run(args) -> int:
 
     report = {
         "controller": args.controller,
-        "start": args.gains,
+        "start": str(args.gains),
         "initial": initial_side,
         "final": final_side,
         "best": {"iteration": hist.best_index(), "objective": hist.best_objective,
@@ -349,7 +351,10 @@ def run(args) -> int:
                    "dtype": str(np.asarray(hist.theta).dtype)},
         "figures": fig_names,
     }
+    report["gains_file"] = "gains.toml"  # the final gains; loads with --gains DIR/gains.toml
     report["wall_time_s"] = time.perf_counter() - t0
+    lj.save_gains(out / "gains.toml", final, header=f"ladrc-jax tune: final {args.controller}"
+                  f" gains (objective {final_side['objective']:.6g})")
     rp.write_report(out, report)
     if args.json:
         from ladrc_jax.io import json_safe

@@ -525,7 +525,8 @@ def _add_bounds(results: dict, alpha, t_start: float) -> None:
 
 def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
           gains: lj.LADRCGains | None = None, scenario: str | lj.Scenario = "nominal",
-          plan: lj.OctagonPlan = lj.OctagonPlan(), dt: float = 1e-3, eso: str = "zoh",
+          plan: lj.OctagonPlan = lj.OctagonPlan(), reference=None, dt: float = 1e-3,
+          eso: str = "zoh",
           integrator: str = "rk4", substeps: int = 1, steady_start: float = 0.5,
           diverge_threshold: float = float(np.pi), chunk_size: int = 256,
           jacobian_samples: int = 8, theta2=theory.OCTAGON_THETA2, devices=None,
@@ -539,7 +540,8 @@ def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
     arm : nominal arm; default ``ArmParams()``.
     gains : base LADRC gains the axes override; default Table 1 (``paper_gains``).
     scenario : scenario name (built with ``plan``) or a ``Scenario``.
-    plan : octagon timing of the reference.
+    plan : octagon timing of the reference (and of a named scenario's pulses).
+    reference : optional ``reference(dt) -> Reference`` used instead of the octagon.
     dt : control period (s) unless ``dt`` is an axis.
     eso, integrator, substeps : as in ``simulate``.
     steady_start : start of the window (s) in which steady-state errors are measured (T1).
@@ -593,7 +595,8 @@ def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
             dt_v = float(dt_v)
             rows = (np.flatnonzero(table[:, dt_col] == dt_v) if dt_col is not None
                     else np.arange(table.shape[0]))
-            ref = lj.octagon_reference(arm, dt=dt_v, plan=plan)
+            ref = (lj.octagon_reference(arm, dt=dt_v, plan=plan) if reference is None
+                   else reference(dt_v))
             n = ref.t.shape[0]
             js = tuple(int(k) for k in np.linspace(0, n - 1, jacobian_samples + 2)[1:-1])
             cfg = _Static(dt_v, eso, integrator, substeps, float(steady_start),
