@@ -33,7 +33,14 @@ from ladrc_jax.params import (
                                 check_gains,
                                 paper_gains,
 )
-from ladrc_jax.planner import OctagonPlan, Reference, octagon_reference, quintic_coefficients
+from ladrc_jax.planner import (
+                                ESCAPES,
+                                OctagonPlan,
+                                Reference,
+                                clik_reference,
+                                octagon_reference,
+                                quintic_coefficients,
+)
 
 __version__ = "0.1.0"
 from ladrc_jax.controllers import Controller, LADRCState, PIDState, ladrc, ladrc_law, pid
@@ -98,4 +105,11 @@ from ladrc_jax.theory import (
     tracking_bound,
     tracking_errors,
     true_input_gains,
+)
+from ladrc_jax.trajectories import (
+                                CirclePlan,
+                                WaypointPlan,
+                                circle_reference,
+                                csv_reference,
+                                waypoint_reference,
 )

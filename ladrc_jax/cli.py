@@ -344,14 +344,30 @@ def run_simulate(args) -> int:
 
 def _table(results: dict) -> str:
     head = (f"{'scenario':<14}{'controller':<11}{'rms (mm)':>10}{'max (mm)':>10}"
-            f"{'rms x':>9}{'rms y':>9}{'rms u (Nm)':>12}  diverged")
+            f"{'max>0.2s':>10}{'rms x':>9}{'rms y':>9}{'rms u (Nm)':>12}  diverged")
     lines = [head, "-" * len(head)]
     for scen, by_ctrl in results.items():
         for ctrl, m in by_ctrl.items():
+            after = m.get("max_error_after_start_m")
+            after = "-" if after is None else f"{after * 1e3:.4f}"
             lines.append(f"{scen:<14}{ctrl:<11}{m['rms_error_m'] * 1e3:>10.4f}"
-                         f"{m['max_error_m'] * 1e3:>10.4f}{m['rms_x_m'] * 1e3:>9.4f}"
+                         f"{m['max_error_m'] * 1e3:>10.4f}{after:>10}{m['rms_x_m'] * 1e3:>9.4f}"
                          f"{m['rms_y_m'] * 1e3:>9.4f}{m['rms_torque_Nm']:>12.4f}  {m['diverged']}")
     return "\n".join(lines)
+
+
+START_WINDOW_S = 0.2  # the singular-start escape is over by then (docs/model.md)
+
+
+def _start_split(out) -> dict:
+    """Max Cartesian error (m) in the first ``START_WINDOW_S`` and after it (None if the run
+    diverged), so that a table shows whether the start sets the maximum."""
+    if bool(out.diverged):
+        return {"max_error_start_m": None, "max_error_after_start_m": None}
+    e = np.linalg.norm(np.asarray(out.x) - np.asarray(out.x_ref), axis=-1)
+    first = np.asarray(out.t) < START_WINDOW_S
+    return {"max_error_start_m": float(e[first].max()),
+            "max_error_after_start_m": float(e[~first].max())}
 
 
 def run_demo(args) -> int:
@@ -377,7 +393,8 @@ def run_demo(args) -> int:
         scen = lj.scenario(name)
         runs = {label: lj.simulate(arm, g, ref, scen, dt=args.dt, integrator=args.integrator,
                                    eso=args.eso) for label, g in (("LADRC", lad), ("PID", pid))}
-        results[name] = {k: lj.tracking_metrics(v) for k, v in runs.items()}
+        results[name] = {k: {**lj.tracking_metrics(v), **_start_split(v)}
+                         for k, v in runs.items()}
         events = np.asarray(scen.dist_t) if np.size(scen.dist_t) else None
         figures.append((f"tracking_{name}.png",
                         tracking_figure(runs, f"{name}: {title} LADRC vs PID", events)))

@@ -8,10 +8,16 @@ kinematics (CLIK, eq. 15)
     qd_r = J(q_r)^-1 (v_r + alpha (x_r - fk(q_r))),   q_r = integral of qd_r (eq. 12),
 
 integrated with RK4 at the control period. A starts on the singular set det J = 0
-(eq. 13); while |theta2| <= delta the planner sets theta2_dot = c2 (the paper's escape) and
-takes theta1_dot from the x row of eq. (9). The reference acceleration qdd_r is the exact
-time derivative of the CLIK velocity along the flow (eq. 11 plus the alpha term), so
-(q_r, qd_r, qdd_r) are mutually consistent.
+(eq. 13). The paper escapes it with theta2_dot = c2 while |theta2| <= delta and takes
+theta1_dot from the x row of eq. (9) (``escape="paper"``); the reference acceleration then
+jumps where theta2 leaves the band (40.6 rad/s^2 on the default plan). The default escape
+(``escape="blend"``) is C^3 instead: over [0, T] (``blend_time``, 0.15 s) the reference is
+q_e(t) + S(t/T) (q_ik(t) - q_e(t)), where q_e is the paper's escape from A at rate c2, q_ik
+the inverse kinematics of the path (which satisfies both rows of eq. 9) and S the septic
+smooth step, whose first three derivatives vanish at both ends; CLIK takes over at T from
+q_ik(T). The band is |theta2 - 2k pi| <= delta. The reference acceleration qdd_r is the
+exact time derivative of the velocity (eq. 11 plus the alpha term along the CLIK flow, the
+closed-form derivative of the blend), so (q_r, qd_r, qdd_r) are mutually consistent.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ladrc_jax.kinematics import forward_kinematics, jacobian
+from ladrc_jax.kinematics import forward_kinematics, jacobian, jacobian_dot
 from ladrc_jax.params import ArmParams, check_arm, check_range
 
 
@@ -160,43 +166,234 @@ def cartesian_path(t, coef, t0, t1):
     return p, v, a
 
 
-def _clik_velocity(arm, t, q, path, alpha, delta, c2):
-    """CLIK joint velocity of eq. (15) with the singular-start escape of eq. (13)."""
-    p, v, _ = cartesian_path(t, *path)
+ESCAPES = ("blend", "paper")
+
+
+def septic_step(u):
+    """C^3 smooth step S(u) = 35u^4 - 84u^5 + 70u^6 - 20u^7, clipped to [0, 1]:
+    S(0) = 0, S(1) = 1 and S', S'', S''' vanish at both ends."""
+    u = jnp.clip(u, 0.0, 1.0)
+    return u**4 * (35.0 + u * (-84.0 + u * (70.0 - 20.0 * u)))
+
+
+def _step_derivatives(u):
+    """S, S', S'' of ``septic_step`` at u in [0, 1]."""
+    u = jnp.clip(u, 0.0, 1.0)
+    dS = 140.0 * u**3 * (1.0 - u) ** 3
+    d2S = 420.0 * u**2 * (1.0 - u) ** 2 * (1.0 - 2.0 * u)
+    return septic_step(u), dS, d2S
+
+
+def _ramp(t, T):
+    """E(t) = integral of S(s / T) ds from 0 to t (``septic_step``), and E', E'':
+    a displacement whose rate rises from 0 to 1 over [0, T] with continuous jerk."""
+    u = jnp.clip(t / T, 0.0, 1.0)
+    inside = T * u**5 * (7.0 + u * (-14.0 + u * (10.0 - 2.5 * u)))
+    S, dS, _ = _step_derivatives(u)
+    return jnp.where(t < T, inside, t - T / 2), S, dS / T
+
+
+def wrap_angle(a):
+    """a - 2 k pi, the signed distance (rad) from the nearest multiple of 2 pi."""
+    return a - 2 * jnp.pi * jnp.round(a / (2 * jnp.pi))
+
+
+def _solve2(J, c):
+    det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
+    return jnp.stack([(J[1, 1] * c[0] - J[0, 1] * c[1]) / det,
+                      (J[0, 0] * c[1] - J[1, 0] * c[0]) / det])
+
+
+def _clik_velocity(arm, q, p, v, alpha):
+    """CLIK joint velocity of eq. (15): J(q)^-1 (v + alpha (p - fk(q)))."""
+    return _solve2(jacobian(arm, q), v + alpha * (p - forward_kinematics(arm, q)))
+
+
+def _paper_velocity(arm, q, p, v, alpha, delta, c2):
+    """Eq. (15) with the paper's escape of eq. (13): inside |theta2 - 2k pi| <= delta,
+    theta2_dot = c2 and theta1_dot from the x row of eq. (9)."""
     cmd = v + alpha * (p - forward_kinematics(arm, q))
     J = jacobian(arm, q)
-    near = jnp.abs(q[1]) <= delta
-    det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
-    safe_det = jnp.where(near, 1.0, det)
-    w1 = (J[1, 1] * cmd[0] - J[0, 1] * cmd[1]) / safe_det
-    w2 = (J[0, 0] * cmd[1] - J[1, 0] * cmd[0]) / safe_det
+    near = jnp.abs(wrap_angle(q[1])) <= delta
+    safe = jnp.where(near, jnp.eye(2, dtype=J.dtype), J)
     esc1 = (cmd[0] - J[0, 1] * c2) / J[0, 0]
-    return jnp.where(near, jnp.stack([esc1, c2 + 0.0 * esc1]), jnp.stack([w1, w2]))
+    return jnp.where(near, jnp.stack([esc1, c2 + 0.0 * esc1]), _solve2(safe, cmd))
 
 
-@partial(jax.jit, static_argnames=("n",))
-def _clik(arm, path, dt, alpha, delta, c2, n):
-    f = partial(_clik_velocity, arm, path=path, alpha=alpha, delta=delta, c2=c2)
+def _clik_scan(velocity, q0, rows, dt):
+    """RK4 of qd = velocity(q, p, v) along the path rows; (q, qd, qdd) at each step.
 
-    def qdd_of(t, q):
-        w = f(t, q)
-        _, wdot = jax.jvp(f, (t, q), (jnp.ones_like(t), w))
-        return w, wdot
+    ``rows`` = (p, v, a) at t_k, (p, v) at t_k + dt/2 and (p, v) at t_k + dt, time-first.
+    The acceleration is the exact derivative of the velocity along the flow: the jvp of
+    ``velocity`` in (q, p, v) with tangents (qd, v, a).
+    """
+    def step(q, row):
+        p0, v0, a0, ph, vh, p1, v1 = row
+        w, wdot = jax.jvp(velocity, (q, p0, v0), (velocity(q, p0, v0), v0, a0))
+        k2 = velocity(q + dt / 2 * w, ph, vh)
+        k3 = velocity(q + dt / 2 * k2, ph, vh)
+        k4 = velocity(q + dt * k3, p1, v1)
+        return q + dt / 6 * (w + 2 * k2 + 2 * k3 + k4), (q, w, wdot)
 
-    def step(q, k):
-        t = k * dt
-        w, wdot = qdd_of(t, q)
-        k1 = w
-        k2 = f(t + dt / 2, q + dt / 2 * k1)
-        k3 = f(t + dt / 2, q + dt / 2 * k2)
-        k4 = f(t + dt, q + dt * k3)
-        return q + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), (q, w, wdot)
+    return jax.lax.scan(step, q0, rows)[1]
 
-    q0 = jnp.zeros(2, dtype=dt.dtype)
-    _, (q, qd, qdd) = jax.lax.scan(step, q0, jnp.arange(n, dtype=dt.dtype))
+
+def _rows(P, V, A, k0: int, n: int):
+    """Per-step rows of ``_clik_scan`` for steps k0 .. n - 1 from half-step tables."""
+    i = 2 * jnp.arange(k0, n)
+    return P[i], V[i], A[i], P[i + 1], V[i + 1], P[i + 2], V[i + 2]
+
+
+def ik_branch(arm: ArmParams, p, elbow):
+    """Analytic inverse kinematics with cos(theta2) clipped to [-1, 1] (round-off at the
+    workspace boundary); ``elbow`` = +1 / -1 for the theta2 >= 0 / <= 0 branch."""
+    x, y = p[..., 0], p[..., 1]
+    c = jnp.clip((x**2 + y**2 - arm.l1**2 - arm.l2**2) / (2 * arm.l1 * arm.l2), -1.0, 1.0)
+    t2 = elbow * jnp.arccos(c)
+    t1 = jnp.arctan2(x, -y) - jnp.arctan2(arm.l2 * jnp.sin(t2), arm.l1 + arm.l2 * jnp.cos(t2))
+    return jnp.stack([t1, t2], axis=-1)
+
+
+def _blend(arm, q0, P, V, A, kb: int, dt, c2, ramp_time: float):
+    """The smooth escape from a singular start at samples k = 0 .. kb.
+
+    q(t) = q_e(t) + S(t / T) (q_ik(t) - q_e(t)), T = kb dt, S = ``septic_step``, where
+    q_e(t) = q0 + t w_e is the paper's escape (theta2_dot = c2, theta1_dot from the
+    tangential row of eq. 9 at q0) and q_ik(t) the inverse kinematics of the path on the
+    branch sign(c2) (plus the whole turns 2k pi that q0 carries), with qd_ik = J^-1 v and
+    qdd_ik = J^-1 (a - J_dot qd_ik) (eq. 10-11). ``ramp_time`` > 0 replaces q_e by
+    q0 + E(t) w_e, whose rate rises from rest to w_e over ramp_time (``_ramp``).
+    q, qd, qdd are the closed-form derivatives; at t = 0, where J is singular, every term
+    carrying q_ik has the factor S(0) = S'(0) = S''(0) = 0 and is dropped.
+    """
+    L = arm.l1 + arm.l2
+    s12, c12 = jnp.sin(q0[0] + q0[1]), jnp.cos(q0[0] + q0[1])
+    w_e = jnp.stack([(c12 * V[0, 0] + s12 * V[0, 1] - arm.l2 * c2) / L, c2])
+    k = jnp.arange(kb + 1)
+    t = (k * dt)[:, None]
+    if ramp_time > 0:
+        E, dE, d2E = _ramp(t, ramp_time)
+    else:
+        E, dE, d2E = t, jnp.ones_like(t), jnp.zeros_like(t)
+    pos = (k > 0)[:, None]
+    p = jnp.where(pos, P[2 * k], P[2 * kb])  # a regular point stands in at t = 0 (masked)
+    v, a = jnp.where(pos, V[2 * k], 0.0), jnp.where(pos, A[2 * k], 0.0)
+    q_ik = ik_branch(arm, p, jnp.sign(c2)) + (q0 - wrap_angle(q0))  # q0's turns
+    J = jacobian(arm, q_ik)
+    qd_ik = jax.vmap(_solve2)(J, v)
+    jdot_qd = jnp.einsum("kij,kj->ki", jacobian_dot(arm, q_ik, qd_ik), qd_ik)
+    qdd_ik = jax.vmap(_solve2)(J, a - jdot_qd)
+    T = kb * dt
+    S, dS, d2S = _step_derivatives(t / T)
+    S, dS, d2S = (jnp.where(pos, x, 0.0) for x in (S, dS / T, d2S / T**2))
+    q_e, qd_e, qdd_e = q0 + E * w_e, dE * w_e, d2E * w_e
+    gap, dgap = q_ik - q_e, qd_ik - qd_e
+    q = q_e + S * gap
+    qd = qd_e + dS * gap + S * dgap
+    qdd = qdd_e + d2S * gap + 2 * dS * dgap + S * (qdd_ik - qdd_e)
+    return q, qd, qdd
+
+
+@partial(jax.jit, static_argnames=("n", "kb", "escape", "ramp_time"))
+def _reference(arm, P, V, A, q0, dt, alpha, delta, c2, n, kb, escape, ramp_time):
+    if escape == "paper":
+        vel = partial(_paper_velocity, arm, alpha=alpha, delta=delta, c2=c2)
+    else:
+        vel = partial(_clik_velocity, arm, alpha=alpha)
+    if kb == 0:
+        q, qd, qdd = _clik_scan(vel, q0, _rows(P, V, A, 0, n), dt)
+    else:
+        kb = min(kb, n - 1)
+        blend = _blend(arm, q0, P, V, A, kb, dt, c2, ramp_time)
+        if n - 1 > kb:  # CLIK from the inverse kinematics at t = T, where the blend ends
+            start = ik_branch(arm, P[2 * kb], jnp.sign(c2)) + (q0 - wrap_angle(q0))
+            clik = _clik_scan(vel, start, _rows(P, V, A, kb, n), dt)
+            q, qd, qdd = (jnp.concatenate([b[:-1], c]) for b, c in zip(blend, clik,
+                                                                        strict=True))
+        else:
+            q, qd, qdd = (b[:n] for b in blend)
     t = jnp.arange(n, dtype=dt.dtype) * dt
-    x, xd, xdd = cartesian_path(t, *path)
-    return Reference(t, q, qd, qdd, x, xd, xdd)
+    return Reference(t, q, qd, qdd, P[0:2 * n:2], V[0:2 * n:2], A[0:2 * n:2])
+
+
+def clik_reference(arm: ArmParams, dt: float, P, V, A, *, q0=None, elbow: int | None = None,
+                   alpha: float = 50.0, delta: float = 0.05, c2: float = 1.0,
+                   blend_time: float = 0.15, ramp_time: float = 0.0,
+                   escape: str = "blend") -> Reference:
+    """Joint reference of a sampled Cartesian path by CLIK (eq. 15), RK4 at the period.
+
+    Parameters
+    ----------
+    arm : ArmParams (l1, l2 used).
+    dt : control period (s).
+    P, V, A : (2 n + 1, 2) path position (m), velocity (m/s), acceleration (m/s^2) at the
+        half steps t = j dt / 2 (``path_tables``); the reference has n samples.
+    q0 : (2,) start joint angles (rad); default the inverse kinematics of P[0] on the
+        ``elbow`` branch (default sign(c2)).
+    alpha : CLIK error gain (1/s), 0 < alpha dt < 1.
+    delta : half-width (rad) of the singular band |theta2 - 2k pi| <= delta. A start in
+        the band is singular (eq. 13) and escaped as ``escape`` says; after the escape the
+        reference must not come back to the band (ValueError).
+    c2 : escape rate theta2_dot at a singular start (rad/s); its sign picks the elbow.
+    blend_time : duration T of the smooth escape (s), rounded to whole periods.
+    ramp_time : with ``escape="blend"``, the escape's rate rises from rest to c2 over this
+        time (s) instead of starting at c2 (0, the default: the paper's step to c2 at t = 0).
+    escape : "blend" (default): the C^3 blend from the paper's escape to the inverse
+        kinematics of the path over [0, T], CLIK after; "paper": eq. (13) as printed,
+        theta2_dot = c2 while in the band, CLIK after (the reference acceleration jumps
+        where theta2 leaves the band).
+
+    Returns
+    -------
+    Reference with n samples.
+    """
+    if escape not in ESCAPES:
+        raise ValueError(f"escape={escape!r} is not allowed; choose one of {ESCAPES}")
+    check_range("dt", dt, 0.0, 0.05)
+    check_range("alpha", alpha, 0.0, 1.0 / dt)
+    check_range("delta", delta, 0.0, 0.5)
+    check_range("blend_time", blend_time, 0.0, lo_open=False)
+    if c2 == 0:
+        raise ValueError("c2=0 is out of range; allowed c2 != 0 (rad/s), it escapes theta2 = 0")
+    dtype = jnp.result_type(float)
+    P, V, A = (jnp.asarray(x, dtype) for x in (P, V, A))
+    n = (P.shape[0] - 1) // 2
+    elbow = (1 if c2 > 0 else -1) if elbow is None else elbow
+    q0 = ik_branch(arm, P[0], elbow) if q0 is None else jnp.asarray(q0, dtype)
+    singular = abs(float(wrap_angle(q0[1]))) <= delta
+    kb = int(round(blend_time / dt)) if singular and escape == "blend" else 0
+    if singular and escape == "blend" and kb < 2:
+        raise ValueError(f"blend_time={blend_time} is out of range; allowed >= 2 dt = {2 * dt}"
+                         " (the start is singular)")
+    if kb and kb < n and abs(float(wrap_angle(ik_branch(arm, P[2 * kb], elbow)[1]))) <= delta:
+        raise ValueError(f"blend_time={blend_time}: the path is still within delta={delta} rad"
+                         " of the singular set when the escape ends; allowed a longer"
+                         " blend_time or a path that leaves the singular start sooner")
+    ref = _reference(arm, P, V, A, q0, jnp.asarray(dt, dtype), jnp.asarray(alpha, dtype),
+                     jnp.asarray(delta, dtype), jnp.asarray(c2, dtype), n, kb, escape,
+                     float(ramp_time))
+    _check_band(ref, delta, kb if escape == "blend" else None)
+    return ref
+
+
+def _check_band(ref: Reference, delta: float, kb: int | None) -> None:
+    """After the escape the reference stays out of the singular band and is finite."""
+    th = np.abs(np.asarray(wrap_angle(ref.q[:, 1])))
+    if kb is None:  # the paper's escape: the first exit from the band ends it
+        outside = np.flatnonzero(th > delta)
+        kb = int(outside[0]) if outside.size else th.size
+    back = np.flatnonzero(th[kb:] <= delta)
+    if back.size or not np.all(np.isfinite(np.asarray(ref.qdd))):
+        k = kb + int(back[0]) if back.size else 0
+        raise ValueError(f"path: the joint reference is in the singular band |theta2 - 2k pi|"
+                         f" <= delta={delta} rad at t = {float(ref.t[k]):.4f} s (or is not"
+                         " finite); allowed paths that stay clear of the singular circles")
+
+
+def path_tables(fn, n: int, dt: float):
+    """(P, V, A) of ``fn(t) -> (p, v, a)`` at the half steps t = j dt / 2, j = 0 .. 2n."""
+    t = jnp.arange(2 * n + 1, dtype=jnp.result_type(float)) * (dt / 2)
+    return fn(t)
 
 
 def check_path(arm: ArmParams, plan: OctagonPlan, margin: float) -> None:
@@ -226,7 +423,8 @@ def check_path(arm: ArmParams, plan: OctagonPlan, margin: float) -> None:
 
 def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
                       plan: OctagonPlan = OctagonPlan(), alpha: float = 50.0,
-                      delta: float = 0.05, c2: float = 1.0, margin: float = 0.02) -> Reference:
+                      delta: float = 0.05, c2: float = 1.0, margin: float = 0.02,
+                      blend_time: float = 0.15, escape: str = "blend") -> Reference:
     """The paper's planned octagon as a ``Reference`` sampled every ``dt``.
 
     Parameters
@@ -240,11 +438,13 @@ def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
     alpha : float
         CLIK error gain of eq. (15) (1/s), 0 < alpha * dt < 1.
     delta : float
-        Half-width of the singular band |theta2| <= delta where the escape acts (rad).
+        Half-width of the singular band |theta2 - 2k pi| <= delta (rad); A lies in it.
     c2 : float
-        theta2_dot imposed inside that band (rad/s); its sign picks the elbow branch.
+        Escape rate theta2_dot at A (rad/s); its sign picks the elbow branch.
     margin : float
         Required clearance of the octagon from the singular circles (m).
+    blend_time, escape : the singular-start escape (``clik_reference``): by default a C^3
+        blend over 0.15 s from the paper's escape to the inverse kinematics of the path.
 
     Returns
     -------
@@ -266,5 +466,6 @@ def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
     n = int(round(plan.duration() / dt)) + 1
     dtype = jnp.result_type(float)
     path = tuple(jnp.asarray(a, dtype=dtype) for a in (coef, t0, t1))
-    return _clik(arm, path, jnp.asarray(dt, dtype), jnp.asarray(alpha, dtype),
-                 jnp.asarray(delta, dtype), jnp.asarray(c2, dtype), n)
+    P, V, A = path_tables(lambda t: cartesian_path(t, *path), n, dt)
+    return clik_reference(arm, dt, P, V, A, q0=jnp.zeros(2, dtype), alpha=alpha, delta=delta,
+                          c2=c2, blend_time=blend_time, escape=escape)

@@ -56,21 +56,60 @@ def test_clik_agrees_with_analytic_inverse_kinematics(ref):
 
 
 def test_singular_start_escape(ref):
+    """The escape starts at the paper's rate (theta2_dot = c2, theta1_dot from the x row at A)
+    and stays on the theta2 > 0 branch that c2 > 0 picks."""
     q, qd = np.asarray(ref.q), np.asarray(ref.qd)
     np.testing.assert_allclose(q[0], 0.0)
-    band = np.abs(q[:, 1]) <= 0.05
-    assert band[:10].all() and not band[200:].any()
-    np.testing.assert_allclose(qd[band, 1], 1.0)  # theta2_dot = c2 inside |theta2| <= delta
-    assert np.all(q[200:, 1] > 0)  # c2 > 0 picks the theta2 > 0 elbow branch
+    np.testing.assert_allclose(qd[0], [-ARM.l2 / (ARM.l1 + ARM.l2), 1.0], rtol=1e-12)
+    assert np.all(q[1:, 1] > 0)
+
+
+def test_reference_acceleration_has_no_jump(ref):
+    """Default plan: max |qdd_r(k+1) - qdd_r(k)| < 1 rad/s^2 per 1 ms step; the paper's
+    escape as printed jumps by 40.6 rad/s^2 where theta2 leaves |theta2| <= 0.05."""
+    assert np.abs(np.diff(np.asarray(ref.qdd), axis=0)).max() < 1.0
+    paper = lj.octagon_reference(ARM, dt=1e-3, plan=SHORT_PLAN, escape="paper")
+    jump = np.abs(np.diff(np.asarray(paper.qdd), axis=0))
+    assert 40.0 < jump.max() < 41.5
+    k = int(np.argmax(jump.max(axis=1)))
+    assert abs(paper.q[k, 1]) <= 0.05 < abs(paper.q[k + 1, 1])
+
+
+def test_blend_keeps_the_y_row_and_hands_over_to_clik(ref):
+    """The reference tip leaves the path by at most 0.05 mm during the escape and follows it
+    after the blend (0.15 s) as CLIK does; escape and paper agree at A."""
+    err = np.linalg.norm(np.asarray(lj.forward_kinematics(ARM, ref.q) - ref.x), axis=1)
+    assert err.max() < 5e-5
+    assert err[150:].max() < 1e-7
+    q_ik = np.asarray(lj.inverse_kinematics(ARM, ref.x, elbow=1))
+    assert np.abs(q_ik - np.asarray(ref.q))[150:].max() < 1e-7
 
 
 def test_joint_references_are_derivatives_of_each_other(ref):
+    """Finite differences of q and qd against qd and qdd, the escape included."""
     dt = 1e-3
     q, qd, qdd = (np.asarray(a) for a in (ref.q, ref.qd, ref.qdd))
-    smooth = np.asarray(ref.t) > 0.2  # away from the escape switch
-    sl = smooth[1:-1]
-    np.testing.assert_allclose(np.gradient(q, dt, axis=0)[1:-1][sl], qd[1:-1][sl], atol=1e-4)
-    np.testing.assert_allclose(np.gradient(qd, dt, axis=0)[1:-1][sl], qdd[1:-1][sl], atol=5e-2)
+    np.testing.assert_allclose(np.gradient(q, dt, axis=0)[1:-1], qd[1:-1], atol=1e-4)
+    np.testing.assert_allclose(np.gradient(qd, dt, axis=0)[1:-1], qdd[1:-1], atol=5e-2)
+
+
+def test_singular_band_is_modulo_two_pi():
+    """A start at theta2 = 2 pi is as singular as theta2 = 0: same escape, 2 pi higher."""
+    P, V, A = lj.planner.path_tables(
+        lambda t: lj.trajectories._circle_path(t, *_approach(), 0.3, 1.0,
+                                               np.array([0.0, -0.3]), 0.1, -np.pi / 2, np.pi),
+        800, 1e-3)
+    for esc in ("blend", "paper"):
+        r0 = lj.clik_reference(ARM, 1e-3, P, V, A, q0=np.zeros(2), escape=esc)
+        r2 = lj.clik_reference(ARM, 1e-3, P, V, A, q0=np.array([0.0, 2 * np.pi]), escape=esc)
+        np.testing.assert_allclose(r2.q[:, 1] - 2 * np.pi, r0.q[:, 1], atol=1e-9)
+        np.testing.assert_allclose(r2.qdd, r0.qdd, atol=1e-6)
+
+
+def _approach():
+    coef = np.stack([lj.quintic_coefficients(0.0, 0.3, a, b) for a, b in ((0.0, 0.0),
+                                                                          (-0.5, -0.4))], -1)
+    return coef[None], np.zeros(1), np.array([0.3])
 
 
 def test_reference_length_and_dt():
@@ -92,7 +131,9 @@ def test_unreachable_or_singular_paths_are_refused(plan, pattern):
 
 
 @pytest.mark.parametrize("kw,pattern", [({"dt": 0.0}, "dt=0.0"), ({"dt": -1e-3}, "dt="),
-                                        ({"alpha": -1.0}, "alpha="), ({"c2": 0.0}, "c2=0")])
+                                        ({"alpha": -1.0}, "alpha="), ({"c2": 0.0}, "c2=0"),
+                                        ({"escape": "jump"}, "escape='jump'"),
+                                        ({"blend_time": 0.001}, "blend_time=0.001")])
 def test_bad_planner_arguments(kw, pattern):
     with pytest.raises(ValueError, match=pattern):
         lj.octagon_reference(ARM, **kw)
