@@ -496,8 +496,14 @@ def save_scenario(
 
 PlanBuilder = Callable[[Table, ArmParams, float, Path], Any]
 
-CLIK_KEYS = (("alpha", "1/s"), ("delta", "rad"), ("c2", "rad/s"), ("margin", "m"),
-             ("blend_time", "s"), ("escape", ""))
+CLIK_KEYS = (
+    ("alpha", "1/s"),
+    ("delta", "rad"),
+    ("c2", "rad/s"),
+    ("margin", "m"),
+    ("blend_time", "s"),
+    ("escape", ""),
+)
 
 
 def clik_options(t: Table) -> dict:
@@ -535,14 +541,9 @@ def _octagon(t: Table, arm: ArmParams, dt: float, path: Path):
     from ladrc_jax.planner import OctagonPlan, octagon_reference
 
     t.allow(_plan_keys(OCTAGON_KEYS))
-    geo = {}
-    for key, unit, shape, bounds in OCTAGON_KEYS:
-        if t.has(key):
-            geo[key] = (
-                tuple(t.numbers(key, unit, shape, **bounds))
-                if shape
-                else t.number(key, unit, **bounds)
-            )
+    geo = _read(t, OCTAGON_KEYS)
+    if "center" in geo:
+        geo["center"] = tuple(geo["center"])
     return octagon_reference(arm, dt, plan=OctagonPlan(**geo), **clik_options(t))
 
 
@@ -553,8 +554,12 @@ PLAN_KINDS: dict[str, PlanBuilder] = {}  # filled below
 
 
 POS = dict(lo=0.0, lo_open=True)
-WAYPOINT_KEYS = (("points", "m", (-1, 2), {}), ("durations", "s", (-1,), POS),
-                 ("holds", "s", (-1,), dict(lo=0.0)), ("start", "m", (2,), {}))
+WAYPOINT_KEYS = (
+    ("points", "m", (-1, 2), {}),
+    ("durations", "s", (-1,), POS),
+    ("holds", "s", (-1,), dict(lo=0.0)),
+    ("start", "m", (2,), {}),
+)
 
 
 def _read(t: Table, keys) -> dict:
@@ -562,8 +567,9 @@ def _read(t: Table, keys) -> dict:
     out = {}
     for key, unit, shape, bounds in keys:
         if t.has(key):
-            out[key] = (t.numbers(key, unit, shape, **bounds) if shape
-                        else t.number(key, unit, **bounds))
+            out[key] = (
+                t.numbers(key, unit, shape, **bounds) if shape else t.number(key, unit, **bounds)
+            )
     return out
 
 
@@ -574,24 +580,34 @@ def _waypoints(t: Table, arm: ArmParams, dt: float, path: Path):
     f = _read(t, WAYPOINT_KEYS)
     for key in ("points", "durations"):
         if key not in f:
-            raise FileFormatError(f"{t.where(key)} is missing; it must be a list (see"
-                                  " docs/files.md, waypoints)")
+            raise FileFormatError(
+                f"{t.where(key)} is missing; it must be a list (see docs/files.md, waypoints)"
+            )
     n = len(f["points"])
     for key in ("durations", "holds"):
         if key in f and len(f[key]) == 1 and n > 1:
             f[key] = np.repeat(f[key], n)  # one value for every leg
         if key in f and len(f[key]) != n:
-            raise t.fail(key, f"a list of one or {n} numbers (s), one per waypoint",
-                         t.data[key])
-    plan = WaypointPlan(points=f["points"], durations=f["durations"], holds=f.get("holds"),
-                        start=None if "start" not in f else tuple(f["start"]))
+            raise t.fail(key, f"a list of one or {n} numbers (s), one per waypoint", t.data[key])
+    plan = WaypointPlan(
+        points=f["points"],
+        durations=f["durations"],
+        holds=f.get("holds"),
+        start=None if "start" not in f else tuple(f["start"]),
+    )
     return waypoint_reference(arm, dt, plan, **clik_options(t))
 
 
-CIRCLE_KEYS = (("center", "m", (2,), {}), ("radius", "m", (), POS), ("period", "s", (), POS),
-               ("turns", "1", (), POS), ("start_angle", "rad", (), {}),
-               ("approach_time", "s", (), POS), ("hold_time", "s", (), dict(lo=0.0)),
-               ("start", "m", (2,), {}))
+CIRCLE_KEYS = (
+    ("center", "m", (2,), {}),
+    ("radius", "m", (), POS),
+    ("period", "s", (), POS),
+    ("turns", "1", (), POS),
+    ("start_angle", "rad", (), {}),
+    ("approach_time", "s", (), POS),
+    ("hold_time", "s", (), dict(lo=0.0)),
+    ("start", "m", (2,), {}),
+)
 
 
 def _circle(t: Table, arm: ArmParams, dt: float, path: Path):

@@ -451,16 +451,12 @@ def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
     Reference with n = round(duration / dt) + 1 samples.
     """
     check_arm(arm)
-    check_range("dt", dt, 0.0, 0.05)
-    check_range("alpha", alpha, 0.0, 1.0 / dt)
-    check_range("delta", delta, 0.0, 0.5)
+    check_range("dt", dt, 0.0, 0.05)  # alpha, delta, c2: checked by clik_reference
     check_range("margin", margin, 0.0, lo_open=False)
     check_range("plan.radius", plan.radius, 0.0)
     for f in ("approach_time", "segment_time"):
         check_range(f"plan.{f}", getattr(plan, f), dt, lo_open=False)
     check_range("plan.hold_time", plan.hold_time, 0.0, lo_open=False)
-    if c2 == 0:
-        raise ValueError("c2=0 is out of range; allowed c2 != 0 (rad/s), it escapes theta2 = 0")
     check_path(arm, plan, margin)
     coef, t0, t1 = _segment_tables(arm, plan)
     n = int(round(plan.duration() / dt)) + 1

@@ -25,6 +25,17 @@ def _run(argv):
     return rc, out.getvalue(), err.getvalue()
 
 
+def _file_args(d):
+    return [
+        "--arm",
+        str(d / "arm.toml"),
+        "--plan",
+        str(d / "plan.toml"),
+        "--gains",
+        str(d / "g.toml"),
+    ]
+
+
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("files")
@@ -40,12 +51,7 @@ def test_simulate_with_arm_plan_and_gains_files(files):
     rc, out, err = _run(
         [
             "simulate",
-            "--arm",
-            str(d / "arm.toml"),
-            "--plan",
-            str(d / "plan.toml"),
-            "--gains",
-            str(d / "g.toml"),
+            *_file_args(d),
             "--scenario",
             "payload",
             "--json",
@@ -85,12 +91,7 @@ def test_demo_takes_the_files(files, tmp_path):
     rc, out, err = _run(
         [
             "demo",
-            "--arm",
-            str(d / "arm.toml"),
-            "--plan",
-            str(d / "plan.toml"),
-            "--gains",
-            str(d / "g.toml"),
+            *_file_args(d),
             "--out",
             str(tmp_path),
             "--json",

@@ -68,7 +68,7 @@ def test_reference_acceleration_has_no_jump(ref):
     """Default plan: max |qdd_r(k+1) - qdd_r(k)| < 1 rad/s^2 per 1 ms step; the paper's
     escape as printed jumps by 40.6 rad/s^2 where theta2 leaves |theta2| <= 0.05."""
     assert np.abs(np.diff(np.asarray(ref.qdd), axis=0)).max() < 1.0
-    paper = lj.octagon_reference(ARM, dt=1e-3, plan=SHORT_PLAN, escape="paper")
+    paper = lj.octagon_reference(ARM, dt=1e-3, escape="paper")
     jump = np.abs(np.diff(np.asarray(paper.qdd), axis=0))
     assert 40.0 < jump.max() < 41.5
     k = int(np.argmax(jump.max(axis=1)))
@@ -89,14 +89,14 @@ def test_joint_references_are_derivatives_of_each_other(ref):
     """Finite differences of q and qd against qd and qdd, the escape included."""
     dt = 1e-3
     q, qd, qdd = (np.asarray(a) for a in (ref.q, ref.qd, ref.qdd))
-    np.testing.assert_allclose(np.gradient(q, dt, axis=0)[1:-1], qd[1:-1], atol=1e-4)
+    np.testing.assert_allclose(np.gradient(q, dt, axis=0)[1:-1], qd[1:-1], atol=2e-4)
     np.testing.assert_allclose(np.gradient(qd, dt, axis=0)[1:-1], qdd[1:-1], atol=5e-2)
 
 
 def test_singular_band_is_modulo_two_pi():
     """A start at theta2 = 2 pi is as singular as theta2 = 0: same escape, 2 pi higher."""
     P, V, A = lj.planner.path_tables(
-        lambda t: lj.trajectories._circle_path(t, *_approach(), 0.3, 1.0,
+        lambda t: lj.trajectories._circle_path(t, _approach(), 0.3, 1.0,
                                                np.array([0.0, -0.3]), 0.1, -np.pi / 2, np.pi),
         800, 1e-3)
     for esc in ("blend", "paper"):

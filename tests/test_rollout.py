@@ -94,7 +94,9 @@ def test_rk4_substeps_converge(short_ref):
     q1, q4, q16 = (np.asarray(lj.simulate(ARM, lad, short_ref, substeps=n).q) for n in (1, 4, 16))
     d1, d4 = np.abs(q1 - q16).max(), np.abs(q4 - q16).max()
     assert d1 < 1e-6  # one RK4 step per 1 ms period is already accurate
-    assert d4 < d1 / 50  # fourth order: 4x finer is ~256x closer
+    # fourth order: 4x finer is ~256x closer, down to the float64 round-off floor (~1e-13 rad
+    # over this run; with the smooth reference one step per period is already at 1e-12)
+    assert d4 < max(d1 / 50, 1e-13)
 
 
 def _loss(arm, ref, scen):
