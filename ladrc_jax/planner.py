@@ -424,7 +424,8 @@ def check_path(arm: ArmParams, plan: OctagonPlan, margin: float) -> None:
 def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
                       plan: OctagonPlan = OctagonPlan(), alpha: float = 50.0,
                       delta: float = 0.05, c2: float = 1.0, margin: float = 0.02,
-                      blend_time: float = 0.15, escape: str = "blend") -> Reference:
+                      blend_time: float = 0.15, ramp_time: float = 0.0,
+                      escape: str = "blend") -> Reference:
     """The paper's planned octagon as a ``Reference`` sampled every ``dt``.
 
     Parameters
@@ -443,8 +444,8 @@ def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
         Escape rate theta2_dot at A (rad/s); its sign picks the elbow branch.
     margin : float
         Required clearance of the octagon from the singular circles (m).
-    blend_time, escape : the singular-start escape (``clik_reference``): by default a C^3
-        blend over 0.15 s from the paper's escape to the inverse kinematics of the path.
+    blend_time, ramp_time, escape : the singular-start escape (``clik_reference``): by
+        default a C^3 blend over 0.15 s from the paper's escape to the inverse kinematics.
 
     Returns
     -------
@@ -464,4 +465,4 @@ def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
     path = tuple(jnp.asarray(a, dtype=dtype) for a in (coef, t0, t1))
     P, V, A = path_tables(lambda t: cartesian_path(t, *path), n, dt)
     return clik_reference(arm, dt, P, V, A, q0=jnp.zeros(2, dtype), alpha=alpha, delta=delta,
-                          c2=c2, blend_time=blend_time, escape=escape)
+                          c2=c2, blend_time=blend_time, ramp_time=ramp_time, escape=escape)

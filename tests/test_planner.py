@@ -142,3 +142,17 @@ def test_bad_planner_arguments(kw, pattern):
 def test_reference_is_differentiable_in_geometry():
     g = jax.grad(lambda l2: lj.forward_kinematics(ARM._replace(l2=l2), np.array([0.2, 1.0]))[0])
     assert np.isfinite(float(g(0.2)))
+
+
+def test_ramped_escape_starts_at_rest():
+    """ramp_time > 0: the reference leaves A from rest, its derivatives stay consistent and
+    it joins the inverse kinematics after the blend."""
+    dt = 2e-4  # the short plan leaves A fast: a fine step keeps the difference error small
+    r = lj.octagon_reference(ARM, dt=dt, plan=SHORT_PLAN, ramp_time=0.05, blend_time=0.15)
+    q, qd, qdd = (np.asarray(a) for a in (r.q, r.qd, r.qdd))
+    np.testing.assert_allclose(qd[0], 0.0, atol=1e-15)
+    np.testing.assert_allclose(np.gradient(q, dt, axis=0)[1:-1], qd[1:-1], atol=1e-4)
+    # (the path's jerk steps at the end of the 0.3 s approach leg: 0.054 of difference error)
+    np.testing.assert_allclose(np.gradient(qd, dt, axis=0)[1:-1], qdd[1:-1], atol=0.1)
+    err = np.linalg.norm(np.asarray(lj.forward_kinematics(ARM, r.q) - r.x), axis=1)
+    assert err[750:].max() < 1e-7
