@@ -50,7 +50,7 @@ spectral radius at a set of reference samples (frozen-time local stability).
 
 from __future__ import annotations
 
-from functools import partial
+from functools import lru_cache, partial
 
 import jax
 import jax.numpy as jnp
@@ -279,28 +279,167 @@ def observer_constants(alpha=(3.0, 3.0, 1.0)):
     return nu, mu
 
 
-def theorem1_bound(wo, delta, xi_sum0=0.0, alpha=(3.0, 3.0, 1.0)):
+SCALINGS = ("corrected", "printed")
+
+
+@lru_cache(maxsize=16)
+def _sup_tail(fn_key, alpha, x_max, step):
+    """(grid, sup_{x' >= x} g(x')) of a decaying profile g on a fixed grid (host, numpy)."""
+    x = np.arange(0.0, x_max + step, step)
+    if fn_key == "leso":
+        a = np.asarray(alpha, float)
+        A = np.array([[-a[0], 1.0, 0.0], [-a[1], 0.0, 1.0], [-a[2], 0.0, 0.0]])
+        if np.max(np.linalg.eigvals(A).real) >= 0:
+            raise ValueError(f"alpha={tuple(alpha)} is not allowed; the matrix A of (26) must"
+                             " be Hurwitz (a1, a2, a3 > 0 and a1 a2 > a3)")
+        g = np.max(np.abs(_expm_grid(A, step, x.size)), axis=(-2, -1))
+    else:  # the three entry shapes of e^{A_e t} for the double pole, x = wc t
+        g = {"1+x": (1 + x) * np.exp(-x), "x": x * np.exp(-x),
+             "|1-x|": np.abs(1 - x) * np.exp(-x)}[fn_key]
+    tail = np.maximum.accumulate(g[::-1])[::-1]
+    return x, tail
+
+
+def _expm_grid(A, step, n, block=256):
+    """e^(A k step) for k = 0 .. n-1, shape (n, 3, 3): powers of e^(A step) in blocks."""
+    from scipy.linalg import expm
+
+    E = expm(A * step)
+    small = [np.eye(3)]
+    for _ in range(block - 1):
+        small.append(small[-1] @ E)
+    big, Eb = [np.eye(3)], small[-1] @ E
+    for _ in range(-(-n // block) - 1):
+        big.append(big[-1] @ Eb)
+    out = np.einsum("bij,sjk->bsik", np.stack(big), np.stack(small)).reshape(-1, 3, 3)
+    return out[:n]
+
+
+def _first_below(fn_key, threshold, alpha=(), x_max=120.0, step=0.002):
+    """Smallest grid x from which the profile stays <= threshold (inf if beyond x_max).
+
+    Rounded up to the grid: conservative by at most ``step``."""
+    x, tail = _sup_tail(fn_key, tuple(float(a) for a in alpha), x_max, step)
+    idx = jnp.searchsorted(jnp.asarray(-tail), -threshold, side="left")
+    xs = jnp.concatenate([jnp.asarray(x, threshold.dtype), jnp.array([jnp.inf], threshold.dtype)])
+    return xs[idx]
+
+
+def theorem1_time(wo, alpha=(3.0, 3.0, 1.0)):
+    """T1 of eq. (31): the time after which every |[e^(wo A t)]_ij| <= 1/wo^3 (s), shape (...).
+
+    A is the matrix of (26) built from ``alpha`` (concrete, not traced). With tau = wo t the
+    entries of e^(A tau) depend on alpha only, so T1 = tau1(wo) / wo with tau1 the first tau
+    from which the largest entry stays below wo^-3 (taken on a grid of step 0.002, rounded
+    up). For alpha = (3, 3, 1): 0.350 s at wo = 50, 0.198 s at 100, 50.3 ms at 500, 19.1 ms
+    at 1500 rad/s. Pure ``jnp`` in ``wo`` (jit / vmap go through it).
+    """
+    wo = jnp.asarray(wo, jnp.result_type(float))
+    return _first_below("leso", wo**-3.0, alpha, x_max=200.0, step=0.005) / wo
+
+
+def theorem2_time(wc):
+    """T4 of eq. (49): the time after which every |[e^(A_e t)]_ij| <= 1/wc^3 (s), shape (...).
+
+    For s^2 + k2 s + k1 = (s + wc)^2 and x = wc t,
+    e^(A_e t) = e^-x [[1 + x, x / wc], [-wc x, 1 - x]], so T4 = x4 / wc with x4 the first x
+    from which (1 + x) e^-x <= wc^-3, x e^-x <= wc^-2, x e^-x <= wc^-4 and
+    |1 - x| e^-x <= wc^-3 all hold (grid of step 0.002, rounded up).
+    """
+    wc = jnp.asarray(wc, jnp.result_type(float))
+    x = jnp.maximum(jnp.maximum(_first_below("1+x", wc**-3.0), _first_below("|1-x|", wc**-3.0)),
+                    _first_below("x", jnp.minimum(wc**-2.0, wc**-4.0)))
+    return x / wc
+
+
+def theorem1_restart(t_window, wo, alpha=(3.0, 3.0, 1.0)):
+    """Start t_r = max(t_window - T1, 0) of the observer-error problem whose bound holds on
+    the window t >= t_window (s), shape of ``wo``.
+
+    Theorem 1 holds for any initial time: restarting (27) at t_r with the error xi tilde(t_r)
+    as initial condition, (38) holds for t >= t_r + T1 with delta the sup of |df/dt| over
+    t >= t_r. Where T1 > t_window the restart is the true start (t_r = 0) and the bound
+    only holds from T1 on, inside the window: such points are outside the regime.
+    """
+    return jnp.maximum(jnp.asarray(t_window, jnp.result_type(float))
+                       - theorem1_time(wo, alpha), 0.0)
+
+
+def theorem1_bound(wo, delta, xi0=0.0, alpha=(3.0, 3.0, 1.0), scaling="corrected"):
     """Bounds sigma_i of eq. (38) on |xi tilde_i(t)|, t >= T1, shape (..., 3) for i = 1, 2, 3.
 
-    sigma_i = xi_sum(0) / wo^3 + delta nu / wo^(4-i) + delta mu / wo^(7-i).
+    ``scaling="corrected"`` (default), what the proof gives (docs/model.md, "Theorem 1"):
+
+        sigma_i = sum_j |xi tilde_j(0)| wo^(i-j-3) + delta nu / wo^(4-i) + delta mu / wo^(7-i);
+
+    ``scaling="printed"``, eq. (38) as printed: the first term is xi_sum(0) / wo^3 with
+    xi_sum(0) = sum_j |xi tilde_j(0)|. The two differ only in the initial-error term.
 
     Parameters
     ----------
     wo : (...) observer bandwidth (rad/s).
-    delta : (...) sup |df/dt| (rad/s^3), ``disturbance_rate``.
-    xi_sum0 : (...) |xi1(0)| + |xi2(0)| + |xi3(0)| (mixed units, as in the paper),
-        ``initial_error_sum``.
+    delta : (...) sup |df/dt| (rad/s^3) over the interval the bound covers, from its initial
+        time on (``disturbance_rate`` measured; ``reference_disturbance_rate`` a priori).
+    xi0 : (..., 3) or broadcastable: |xi tilde_j| at the initial time (rad, rad/s, rad/s^2),
+        ``observer_error_at``; 0 (default) drops the term.
     alpha : observer polynomial of (22).
+    scaling : "corrected" or "printed".
 
     Returns
     -------
     (..., 3): bounds in rad, rad/s, rad/s^2.
     """
+    if scaling not in SCALINGS:
+        raise ValueError(f"scaling={scaling!r} is not allowed; choose one of {SCALINGS}")
     nu, mu = observer_constants(alpha)
-    wo, delta, xi_sum0 = (jnp.asarray(x, jnp.result_type(float))[..., None]
-                          for x in (wo, delta, xi_sum0))
+    wo, delta = (jnp.asarray(x, jnp.result_type(float))[..., None] for x in (wo, delta))
+    xi0 = jnp.asarray(xi0, wo.dtype)
+    xi0 = jnp.broadcast_to(xi0, jnp.broadcast_shapes(xi0.shape, wo.shape[:-1] + (3,)))
     i = jnp.arange(1, 4)
-    return xi_sum0 / wo**3 + delta * nu / wo ** (4 - i) + delta * mu / wo ** (7 - i)
+    if scaling == "printed":
+        init = jnp.sum(xi0, axis=-1, keepdims=True) / wo**3
+    else:  # init_i = sum_j |xi0_j| wo^(i - j - 3)
+        j = jnp.arange(1, 4)
+        init = jnp.sum(xi0[..., None, :] * wo[..., None] ** (i[:, None] - j[None, :] - 3.0),
+                       axis=-1)
+    return init + delta * nu / wo ** (4 - i) + delta * mu / wo ** (7 - i)
+
+
+def reference_disturbance(arm, b0, ref, scenario=None):
+    """Total disturbance f* = qdd_r - b0 u* along the planned reference, shape (n, 2) (rad/s^2).
+
+    u* is the torque that makes the scenario's plant (``ladrc_jax.rollout.plant_arm``: payload
+    included) follow the reference exactly: the inverse dynamics
+    M(q_r) qdd_r + N(q_r, qd_r) + G(q_r) + friction(qd_r) - d(t). It uses the reference and
+    the model only, no rollout.
+    """
+    from ladrc_jax import scenarios as sc
+    from ladrc_jax.rollout import plant_arm
+
+    s = sc.scenario("nominal") if scenario is None else scenario
+    true_arm = plant_arm(arm, s)
+
+    def one(q, qd, qdd, t):
+        return (mass_matrix(true_arm, q) @ qdd + bias_forces(true_arm, q, qd)
+                + sc.friction(s, qd) - sc.disturbance(s, t))
+
+    u = jax.vmap(one)(ref.q, ref.qd, ref.qdd, ref.t)
+    return ref.qdd - jnp.asarray(b0, ref.q.dtype) * u
+
+
+def reference_disturbance_rate(arm, b0, ref, scenario=None, t_start=0.0):
+    """A-priori delta: sup over t >= t_start of |df*/dt| along the reference, (...,) -> (2,).
+
+    First differences of ``reference_disturbance`` (rad/s^3), the same estimator that
+    ``disturbance_rate`` applies to the rollout's f_true. It is what delta is when the arm
+    tracks perfectly; the rollout's delta differs by the effect of the (small) tracking and
+    observer errors on f. ``t_start`` may be traced and per joint, shape (2,).
+    """
+    f = reference_disturbance(arm, b0, ref, scenario)
+    dt = ref.t[1] - ref.t[0]
+    rate = jnp.abs(jnp.diff(f, axis=0)) / dt
+    mask = ref.t[1:, None] >= jnp.asarray(t_start, f.dtype)
+    return jnp.max(jnp.where(mask, rate, 0.0), axis=0)
 
 
 def observer_errors(out):
@@ -317,6 +456,32 @@ def initial_error_sum(out):
     """xi_sum(0) per joint, shape (2,): the observer starts at z = (y0, 0, 0), the plant at
     rest at q0, so xi tilde(0) = (q0 - y0, 0, f(0))."""
     return jnp.abs(out.q[0] - out.y[0]) + jnp.abs(out.qd[0]) + jnp.abs(out.f_true[0])
+
+
+def is_first_sample(t_k, k, dt, t):
+    """True where sample k (time t_k) is the first with t_k >= t (``t`` may be per joint)."""
+    return ((t_k >= t) & (t_k - dt < t)) | ((k == 0) & (t <= t_k))
+
+
+def _first_at(out, t):
+    """Index of the first sample with t_k >= t (``t`` may be traced; per joint (2,))."""
+    return jnp.argmax(out.t[:, None] >= jnp.asarray(t, out.t.dtype)[..., None].T, axis=0)
+
+
+def observer_error_at(out, t=0.0):
+    """|xi tilde| at the first sample with t_k >= t, per joint, shape (2, 3).
+
+    ``t`` may be a scalar or per joint (2,), e.g. ``theorem1_restart``: the initial
+    condition of Theorem 1 restarted at t.
+    """
+    k = jnp.broadcast_to(_first_at(out, t), (2,))
+    return jnp.abs(observer_errors(out))[k, jnp.arange(2)]
+
+
+def tracking_error_at(out, t=0.0):
+    """|e| = |q_r - q|, |qd_r - qd| at the first sample with t_k >= t, shape (2, 2)."""
+    k = jnp.broadcast_to(_first_at(out, t), (2,))
+    return jnp.abs(tracking_errors(out))[k, jnp.arange(2)]
 
 
 def _window(out, t_start, memory=0.0):
@@ -407,6 +572,29 @@ def tracking_bound(wc, sigma, e0=None, t_start=None):
         b1 = b1 + one_plus * e0[..., 0] + xe * e0[..., 1] / wc
         b2 = b2 + wc * xe * e0[..., 0] + one_minus * e0[..., 1]
     return jnp.stack([b1, b2], axis=-1)
+
+
+def window_bounds(wo, wc, delta, delta_apriori, xi_start, e_start, alpha=(3.0, 3.0, 1.0)):
+    """Theorem 1 and 2 bounds on a window t >= t0 of one run, per joint (arrays (..., 2)).
+
+    Theorem 1 restarted at t_r = ``theorem1_restart(t0, wo)`` with initial error
+    ``xi_start`` (..., 2, 3) = |xi tilde(t_r)|, the corrected scaling of (38), and
+    ``delta`` (measured, t >= t_r) or ``delta_apriori`` (``reference_disturbance_rate``);
+    Theorem 2 restarted at t0 with ``e_start`` (..., 2, 2) = |e(t0)|.
+
+    Returns
+    -------
+    {"sigma": (..., 2, 3), "sigma_apriori": (..., 2, 3), "lambda_paper": (..., 2, 2) eq. (55)
+    with e_s(0) = |e1(t0)| + |e2(t0)| (valid for t >= t0 + T4), "lambda_steady": (..., 2, 2)
+    ``tracking_bound`` with the free response of e(t0) (valid for t >= t0)}.
+    """
+    wo, wc, delta, delta_apriori, xi_start, e_start = (
+        jnp.asarray(x, jnp.result_type(float)) for x in (wo, wc, delta, delta_apriori,
+                                                         xi_start, e_start))
+    sigma = theorem1_bound(wo, delta, xi_start, alpha)
+    lam = theorem2_bound(wc, sigma, jnp.sum(e_start, axis=-1))
+    return {"sigma": sigma, "sigma_apriori": theorem1_bound(wo, delta_apriori, xi_start, alpha),
+            "lambda_paper": lam, "lambda_steady": tracking_bound(wc, sigma, e_start, 0.0)}
 
 
 def tracking_errors(out):

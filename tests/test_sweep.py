@@ -82,16 +82,27 @@ def test_statistics_match_simulate_and_theory(two_points):
             assert d[k][p] == pytest.approx(m[k], rel=1e-9)
         np.testing.assert_allclose(d["obs_err_max"][p], th.steady_observer_error(out, 0.5),
                                    rtol=1e-7)
-        np.testing.assert_allclose(d["delta"][p], th.disturbance_rate(out, 0.5, 10 / wo),
-                                   rtol=1e-7)
+        t_r = float(th.theorem1_restart(0.5, wo))
+        np.testing.assert_allclose(d["delta"][p], th.disturbance_rate(out, t_r), rtol=1e-7)
         np.testing.assert_allclose(d["xi_sum0"][p], th.initial_error_sum(out), rtol=1e-7)
+        np.testing.assert_allclose(d["xi_start"][p], th.observer_error_at(out, t_r), rtol=1e-7)
+        np.testing.assert_allclose(d["e_start"][p][:, 0], th.tracking_error_at(out, 0.5)[:, 0],
+                                   rtol=1e-7)
+        np.testing.assert_allclose(d["delta_apriori"][p], th.reference_disturbance_rate(
+            arm, g.b0, ref, lj.scenario("nominal", plan=SHORT), t_r), rtol=1e-12)
+        t5 = 0.5 + float(th.theorem2_time(wc))
+        np.testing.assert_allclose(d["track_err_T5"][p][:, 0],
+                                   np.asarray(th.steady_tracking_error(out, t5))[:, 0],
+                                   rtol=1e-7)
         np.testing.assert_allclose(d["track_err_max"][p][:, 0],
                                    np.asarray(th.steady_tracking_error(out, 0.5))[:, 0],
                                    rtol=1e-7)
         np.testing.assert_allclose(d["rho_linear"][p], th.stability_radius(g, arm, 1e-3),
                                    rtol=1e-8)
         np.testing.assert_allclose(d["sigma"][p], th.theorem1_bound(
-            g.wo, d["delta"][p], d["xi_sum0"][p]), rtol=1e-12)
+            g.wo, d["delta"][p], d["xi_start"][p]), rtol=1e-12)
+        np.testing.assert_allclose(d["lambda_steady"][p], th.tracking_bound(
+            g.wc, d["sigma"][p], d["e_start"][p], 0.0), rtol=1e-12)
     assert np.all(d["rho_loop"] < 1) and not np.any(d["diverged"])
 
 
@@ -118,6 +129,30 @@ def test_theorem1_bound_holds_and_error_falls_with_wo(regime_grid):
     for j in range(2):
         s = [sw.loglog_slope(wo, err[:, 1, j, i]) for i in range(3)]
         assert s[0] < -2.5 and s[0] + 0.5 < s[1] < s[2] - 0.5 and -1.5 < s[2] < -0.4
+
+
+@pytest.fixture(scope="module")
+def grid32():
+    # the issue-free regime (tuning.sweep.REGIME) on a 32 x 32 (wo, wc) grid, float64
+    return sw.sweep({"wo": np.geomspace(50, 600, 32), "wc": np.geomspace(5, 200, 32)},
+                    jacobian_samples=0, steady_start=0.5, plan=SHORT, chunk_size=256,
+                    progress=False)
+
+
+def test_theorems_hold_at_every_point_of_a_32x32_regime_grid(grid32):
+    """Measured observer and tracking errors below the Theorem 1 and 2 bounds at all 1024
+    points: Theorem 1 restarted at t_r = 0.5 s - T1 (corrected eq. 38, measured and a-priori
+    delta), Theorem 2 restarted at 0.5 s (free response of e(0.5 s) plus the L1 bound), and
+    eq. (55) as printed with e_s taken at 0.5 s, for t >= 0.5 s + T4."""
+    d = grid32.data
+    assert sw.in_regime(grid32).all()
+    for err, bound in (("obs_err_max", "sigma"), ("obs_err_max", "sigma_apriori"),
+                       ("track_err_max", "lambda_steady"), ("track_err_T5", "lambda_paper")):
+        bad = np.argwhere(np.any(d[err] > d[bound], axis=(-2, -1)))
+        assert bad.size == 0, f"{err} > {bound} at (wo, wc) indices {bad.tolist()[:5]}"
+    for check in (sw.theorem1_check(grid32), sw.theorem2_check(grid32)):
+        assert check["n_points"] == 1024 and check["all_below_fraction"] == 1.0
+        assert np.all(np.asarray(check["max_ratio"]) <= 1.0)
 
 
 def test_tracking_error_falls_with_wc_at_fixed_ratio():

@@ -142,12 +142,88 @@ def test_observer_constants():
 
 def test_theorem1_bound_values_and_monotone():
     wo = np.array([100.0, 200.0, 400.0])
-    s = np.asarray(th.theorem1_bound(wo, 1e4, 2.0))
+    xi0 = np.array([1e-3, 0.5, 2.0])
+    s = np.asarray(th.theorem1_bound(wo, 1e4, xi0, scaling="printed"))
     assert s.shape == (3, 3)
-    np.testing.assert_allclose(s[0], [2 / 1e6 + 3e4 / 1e6 + 4e4 / 1e12,
-                                      2 / 1e6 + 3e4 / 1e4 + 4e4 / 1e10,
-                                      2 / 1e6 + 3e4 / 1e2 + 4e4 / 1e8])
-    assert np.all(np.diff(s, axis=0) < 0)
+    w = wo[0]
+    delta_terms = np.array([3e4 / w**3 + 4e4 / w**6, 3e4 / w**2 + 4e4 / w**5,
+                            3e4 / w + 4e4 / w**4])
+    np.testing.assert_allclose(s[0], xi0.sum() / w**3 + delta_terms)
+    c = np.asarray(th.theorem1_bound(wo, 1e4, xi0))  # corrected: the proof's scaling
+    init = [sum(xi0[j - 1] * w ** (i - j - 3) for j in (1, 2, 3)) for i in (1, 2, 3)]
+    np.testing.assert_allclose(c[0], np.array(init) + delta_terms)
+    assert np.all(np.diff(s, axis=0) < 0) and np.all(np.diff(c, axis=0) < 0)
+    with pytest.raises(ValueError, match="scaling"):
+        th.theorem1_bound(wo, 1e4, xi0, scaling="paper")
+
+
+def _leso_A(alpha):
+    a1, a2, a3 = alpha
+    return np.array([[-a1, 1.0, 0.0], [-a2, 0.0, 1.0], [-a3, 0.0, 0.0]])
+
+
+@pytest.mark.parametrize("alpha", [(3.0, 3.0, 1.0), (2.0, 2.0, 0.5)])
+@pytest.mark.parametrize("wo", [50.0, 500.0, 1500.0])
+def test_theorem1_time_is_where_eq31_starts_to_hold(alpha, wo):
+    """T1: from it on every |[e^(wo A t)]_ij| <= wo^-3 (scipy expm); just before, not."""
+    from scipy.linalg import expm
+
+    t1 = float(th.theorem1_time(wo, alpha))
+    A = _leso_A(alpha)
+    after = [np.abs(expm(wo * A * t)).max() for t in t1 + np.linspace(0, 40 / wo, 400)]
+    assert max(after) <= wo**-3.0
+    assert np.abs(expm(wo * A * (t1 - 0.02 / wo))).max() > wo**-3.0
+
+
+@pytest.mark.parametrize("wc", [5.0, 30.0, 200.0])
+def test_theorem2_time_is_where_eq49_starts_to_hold(wc):
+    from scipy.linalg import expm
+
+    t4 = float(th.theorem2_time(wc))
+    Ae = np.array([[0.0, 1.0], [-wc**2, -2 * wc]])
+    after = [np.abs(expm(Ae * t)).max() for t in t4 + np.linspace(0, 40 / wc, 400)]
+    assert max(after) <= wc**-3.0
+    assert np.abs(expm(Ae * (t4 - 0.01 / wc))).max() > wc**-3.0
+
+
+def test_printed_eq38_fails_where_the_corrected_form_holds():
+    """Error dynamics (25) with h = 0 from xi tilde(0) = (1e-3, 0, 0) (a sensor-sized z1
+    error): for t >= T1 |xi tilde_3| exceeds the printed xi_sum(0)/wo^3 by orders of
+    magnitude and stays below the proof's term (docs/model.md, "Theorem 1")."""
+    from scipy.linalg import expm
+
+    wo, xi0 = 100.0, np.array([1e-3, 0.0, 0.0])
+    D = np.diag([1.0, wo, wo**2])  # xi tilde = D eps, eps(t) = e^(wo A t) eps(0)
+    t1 = float(th.theorem1_time(wo))
+    A = _leso_A((3.0, 3.0, 1.0))
+    xi = np.array([D @ expm(wo * A * t) @ np.linalg.solve(D, xi0)
+                   for t in t1 + np.linspace(0, 20 / wo, 200)])
+    peak = np.abs(xi).max(axis=0)
+    printed = np.asarray(th.theorem1_bound(wo, 0.0, xi0, scaling="printed"))
+    corrected = np.asarray(th.theorem1_bound(wo, 0.0, xi0))
+    assert peak[2] > 1e3 * printed[2] and peak[1] > 10 * printed[1]
+    assert np.all(peak <= corrected)
+
+
+def test_printed_lambda2_fails_for_an_admissible_observer_error():
+    """Eq. (44) driven by |xi tilde_1| <= sigma_1 switching sign where the e2 impulse response
+    (1 - wc s) e^(-wc s) does (scipy ODE solve): |e2(t)| far exceeds the printed
+    lambda_2 = gamma / wc^3 and stays below ``tracking_bound``'s 2 gamma' / (e wc)."""
+    from scipy.integrate import solve_ivp
+
+    wc, sigma1, t_end = 30.0, 1e-4, 1.0
+    sigma = np.array([sigma1, 0.0, 0.0])
+
+    def rhs(t, e):
+        xi1 = sigma1 * np.sign(1 - wc * (t_end - t))  # g = -k1 xi1
+        return [e[1], -wc**2 * (e[0] + xi1) - 2 * wc * e[1]]
+
+    sol = solve_ivp(rhs, (0.0, t_end), [0.0, 0.0], max_step=1e-4, rtol=1e-10, atol=1e-14)
+    e2 = abs(sol.y[1, -1])
+    printed = float(th.theorem2_bound(wc, sigma)[1])
+    implied = float(th.tracking_bound(wc, sigma)[1])
+    assert e2 > 100 * printed
+    assert 0.95 * implied < e2 <= implied
 
 
 def test_theorem2_bounds_fall_with_wc():
@@ -167,23 +243,74 @@ def nominal_run():
     return arm, ref, lad, lj.simulate(arm, lad, ref, lj.scenario("nominal", plan=SHORT))
 
 
+@pytest.mark.slow  # ~30 s; test_printed_lambda2_fails_for_an_admissible_observer_error covers it
+def test_printed_lambda2_fails_in_a_rollout():
+    """Payload scenario, wc = 150 > wo = 30 (k1 sigma_1 dominates gamma'): for t >= t0 + T4
+    |e2| exceeds eq. (55)'s printed lambda_2 while the observer errors stay below sigma and
+    both errors below the restarted bound (docs/model.md, "Theorem 2")."""
+    plan = lj.OctagonPlan(approach_time=1.0, segment_time=0.3, hold_time=0.0)
+    arm = lj.ArmParams()
+    ref = lj.octagon_reference(arm, dt=1e-3, plan=plan)
+    lad, _ = lj.paper_gains("simulation")
+    g = lad._replace(wc=np.array([150.0, 150.0]), wo=np.array([30.0, 30.0]))
+    out = lj.simulate(arm, g, ref, lj.scenario("payload", plan=plan))
+    t0 = 1.0
+    t_r = th.theorem1_restart(t0, g.wo)
+    sig = th.theorem1_bound(g.wo, th.disturbance_rate(out, float(t_r[0])),
+                            th.observer_error_at(out, t_r))
+    e_t0 = th.tracking_error_at(out, t0)
+    assert np.all(np.asarray(th.steady_observer_error(out, t0)) <= np.asarray(sig))
+    t5 = t0 + float(th.theorem2_time(150.0))
+    e5 = np.asarray(th.steady_tracking_error(out, t5))
+    printed = np.asarray(th.theorem2_bound(g.wc, sig, np.sum(e_t0, axis=-1)))
+    assert np.all(e5[:, 1] > 1.2 * printed[:, 1]) and np.all(e5[:, 0] <= printed[:, 0])
+    e = np.asarray(th.steady_tracking_error(out, t0))
+    assert np.all(e <= np.asarray(th.tracking_bound(g.wc, sig, e_t0, 0.0)))
+
+
+def _restarted_bounds(out, lad, t_ss, arm, ref):
+    """Theorem 1 restarted at t_r = t_ss - T1 and Theorem 2 restarted at t_ss."""
+    t_r = th.theorem1_restart(t_ss, lad.wo)
+    delta = th.disturbance_rate(out, float(t_r[0]))
+    sig = th.theorem1_bound(lad.wo, delta, th.observer_error_at(out, t_r))
+    sig_ref = th.theorem1_bound(lad.wo, th.reference_disturbance_rate(
+        arm, lad.b0, ref, lj.scenario("nominal", plan=SHORT), t_r), th.observer_error_at(out, t_r))
+    lam = th.tracking_bound(lad.wc, sig, th.tracking_error_at(out, t_ss), 0.0)
+    return delta, np.asarray(sig), np.asarray(sig_ref), np.asarray(lam)
+
+
 def test_theorem1_holds_on_nominal_rollout(nominal_run):
-    _, _, lad, out = nominal_run
-    t_ss = 0.1
-    delta = th.disturbance_rate(out, t_ss, memory=0.05)
-    sig = th.theorem1_bound(lad.wo, delta, th.initial_error_sum(out))
+    arm, ref, lad, out = nominal_run
+    # t_r = t_ss - T1 = 0.25 s (T1 = 50 ms at wo = 500): after the start transient of this
+    # fast plan, which is when the a-priori delta (perfect tracking) describes the run
+    t_ss = 0.3
+    delta, sig, sig_ref, _ = _restarted_bounds(out, lad, t_ss, arm, ref)
     err = np.asarray(th.steady_observer_error(out, t_ss))
-    assert np.all(np.isfinite(np.asarray(sig))) and np.all(np.asarray(delta) > 0)
-    assert np.all(err <= np.asarray(sig))
+    assert np.all(np.isfinite(sig)) and np.all(np.asarray(delta) > 0)
+    assert np.all(err <= sig) and np.all(err <= sig_ref)
 
 
 def test_tracking_bound_holds_on_nominal_rollout(nominal_run):
-    _, _, lad, out = nominal_run
-    t_ss = 0.1
-    sig = th.theorem1_bound(lad.wo, th.disturbance_rate(out, t_ss, 0.05),
-                            th.initial_error_sum(out))
+    arm, ref, lad, out = nominal_run
+    t_ss = 0.2
+    _, _, _, lam = _restarted_bounds(out, lad, t_ss, arm, ref)
     e = np.asarray(th.steady_tracking_error(out, t_ss))
-    assert np.all(e[:, 0] <= np.asarray(th.tracking_bound(lad.wc, sig))[:, 0])
+    assert np.all(e[:, 0] <= lam[:, 0])
+
+
+def test_reference_disturbance_is_the_rollouts_disturbance_when_tracking(nominal_run):
+    """f* from the reference and the model agrees with the rollout's f_true up to the small
+    tracking errors (Table 1 gains on the default arm), and with f = qdd - b0 u computed by
+    NumPy from the reference and the inverse dynamics."""
+    arm, ref, lad, out = nominal_run
+    f_star = np.asarray(th.reference_disturbance(arm, lad.b0, ref))
+    k = 500
+    q, qd, qdd = (np.asarray(x[k]) for x in (ref.q, ref.qd, ref.qdd))
+    u = np.asarray(lj.mass_matrix(arm, q)) @ qdd + np.asarray(lj.bias_forces(arm, q, qd))
+    np.testing.assert_allclose(f_star[k], qdd - np.asarray(lad.b0) * u, rtol=1e-12)
+    late = np.asarray(ref.t) >= 0.5  # after the start transient of this fast plan
+    scale = np.abs(np.asarray(out.f_true)[late]).max(axis=0)
+    assert np.all(np.abs(f_star - np.asarray(out.f_true))[late].max(axis=0) < 0.05 * scale)
 
 
 def test_observer_errors_shape_and_truth(nominal_run):
@@ -253,6 +380,17 @@ INT_CASES = {
     "hurwitz_checks": lambda x, ref: th.hurwitz_checks(_int_gains(x)),
     "loop_jacobian": lambda x, ref: th.loop_jacobian(lj.ArmParams(), _int_gains(x), ref, 100,
                                                      dt=1e-3),
+    "theorem1_time": lambda x, ref: th.theorem1_time(x(500), (x(3), x(3), x(1))),
+    "theorem2_time": lambda x, ref: th.theorem2_time(x(30)),
+    "theorem1_restart": lambda x, ref: th.theorem1_restart(x(1), [x(50), x(500)]),
+    "theorem1_bound-printed": lambda x, ref: th.theorem1_bound(x(500), x(2000), [x(1), x(2), x(3)],
+                                                               scaling="printed"),
+    "window_bounds": lambda x, ref: th.window_bounds(
+        [x(500), x(300)], [x(30), x(20)], [x(20), x(10)], [x(19), x(9)],
+        [[x(0), x(1), x(3)], [x(1), x(0), x(2)]], [[x(0), x(1)], [x(1), x(0)]]),
+    "reference_disturbance_rate": lambda x, ref: th.reference_disturbance_rate(
+        lj.ArmParams(), [x(20), x(55)], ref, t_start=x(1)),
+    "is_first_sample": lambda x, ref: th.is_first_sample(x(2), x(2), x(1), x(2)),
     "simulate": lambda x, ref: lj.simulate(lj.ArmParams(), _int_gains(x), ref,
                                            lj.scenario("nominal", plan=SHORT)),
     "simulate-pid": lambda x, ref: lj.simulate(

@@ -171,14 +171,15 @@ def observer_slopes(result, wo_axis: str, idx: tuple) -> dict:
 
 def summarise(result) -> dict:
     """Checks of a sweep: Theorem 1, monotonicity and its attribution, slopes, stability."""
-    from tuning.sweep import attribute, boundary_agreement, theorem1_check
+    from tuning.sweep import attribute, boundary_agreement, theorem1_check, theorem2_check
 
     r = _squeeze(result)
     d = r.data
     out: dict = {"dims": list(r.dims), "shape": list(r.shape), "attrs": r.attrs}
     out["diverged_fraction"] = float(np.mean(d["diverged"] > 0.5))
-    t1 = theorem1_check(r)
-    out["theorem1"] = {k: np.asarray(v).tolist() for k, v in t1.items()}
+    for name, check in (("theorem1", theorem1_check), ("theorem2", theorem2_check)):
+        out[name] = {k: v if isinstance(v, (str, dict)) else np.asarray(v).tolist()
+                     for k, v in check(r).items()}
     wo, wc = _wo_name(r.dims), _wc_name(r.dims)
     mono = {}
     for name in (wo, wc):
@@ -409,8 +410,12 @@ def _text(s: dict, out: Path) -> str:
              f" in {s['wall_time_s']:.1f} s; diverged {100 * s['diverged_fraction']:.1f} %"]
     t1 = s["theorem1"]
     lines.append(f"Theorem 1: all six observer errors below sigma_i at "
-                 f"{100 * t1['all_below_fraction']:.1f} % of stable points;"
+                 f"{100 * t1['all_below_fraction']:.1f} % of {t1['n_points']} regime points;"
                  f" max err/sigma (joint x i) = {np.round(t1['max_ratio'], 3).tolist()}")
+    t2 = s["theorem2"]
+    lines.append(f"Theorem 2 (restarted at steady_start): |e1|, |e2| below the bound at "
+                 f"{100 * t2['all_below_fraction']:.1f} % of {t2['n_points']} regime points;"
+                 f" max err/bound (joint x i) = {np.round(t2['max_ratio'], 3).tolist()}")
     for name, m in s["monotonicity"].items():
         lines.append(f"monotone in {name}: RMS error {100 * m['rms_error_monotone_fraction']:.1f}"
                      f" % (failures {m['rms_error_failures']}), observer z3 error"

@@ -86,6 +86,9 @@ FIELDS = {
     "lambda_paper": ("joint", "component2"), "lambda_steady": ("joint", "component2"),
     "rho_linear": ("joint",), "rho_loop": (), "b_range": ("joint", "minmax"),
     "wc_eff": ("joint",), "wo_eff": ("joint",), "b0_eff": ("joint",),
+    "T1_s": ("joint",), "T4_s": ("joint",), "delta_apriori": ("joint",),
+    "sigma_apriori": ("joint", "component"), "xi_start": ("joint", "component"),
+    "e_start": ("joint", "component2"), "track_err_T5": ("joint", "component2"),
 }
 DIM_SIZES = {"joint": 2, "component": 3, "component2": 2, "minmax": 2}
 
@@ -106,19 +109,28 @@ FIELD_DOCS = {
     "sat_fraction": "fraction of steps with the torque at its limit, per joint",
     "obs_err_max": "max |xi tilde_i| for t >= steady_start (rad, rad/s, rad/s^2)",
     "obs_err_rms": "RMS xi tilde_i for t >= steady_start",
-    "delta": "sup |df/dt| for t >= steady_start - 10/wo (rad/s^3)",
+    "delta": "sup |df/dt| for t >= t_r = steady_start - T1 (rad/s^3)",
     "xi_sum0": "|xi1(0)| + |xi2(0)| + |xi3(0)|",
-    "sigma": "Theorem 1 bound (eq. 38), i = 1, 2, 3",
+    "sigma": "Theorem 1 bound (eq. 38, corrected scaling) restarted at t_r, i = 1, 2, 3",
     "track_err_max": "max |e1|, |e2| = |q_r - q|, |qd_r - qd| for t >= steady_start",
     "e_s0": "|e1(0)| + |e2(0)|",
-    "lambda_paper": "Theorem 2 bounds (eq. 55) as printed (k12 typo corrected)",
-    "lambda_steady": "tracking bounds implied by (46) for t >= steady_start, initial error"
-                     " included (theory.tracking_bound)",
+    "lambda_paper": "Theorem 2 bounds (eq. 55) as printed (k12 typo corrected), e_s(0) taken"
+                    " at steady_start, for t >= steady_start + T4",
+    "lambda_steady": "Theorem 2 bound from (46) restarted at steady_start: free response of"
+                     " e(steady_start) plus the input's L1 bound (theory.tracking_bound)",
     "rho_linear": "worst-case linear spectral radius per joint (theory.stability_radius)",
     "rho_loop": "max spectral radius of the nonlinear step Jacobian at reference samples",
     "b_range": "min and max of the true input gain (M^-1)_jj over the theta2 samples",
     "wc_eff": "controller bandwidth used (rad/s)", "wo_eff": "observer bandwidth used (rad/s)",
     "b0_eff": "b0 used",
+    "T1_s": "T1 of eq. (31) (s): Theorem 1 restarts at t_r = max(steady_start - T1, 0)",
+    "T4_s": "T4 of eq. (49) (s): eq. (55) holds from steady_start + T4",
+    "delta_apriori": "a-priori delta: sup |df*/dt| for t >= t_r along the reference,"
+                     " f* = qdd_r - b0 u*, u* the inverse dynamics (rad/s^3)",
+    "sigma_apriori": "Theorem 1 bound with delta_apriori",
+    "xi_start": "|xi tilde_i| at t_r, the initial condition of the restarted Theorem 1",
+    "e_start": "|e1|, |e2| at steady_start, the initial condition of the restarted Theorem 2",
+    "track_err_T5": "max |e1|, |e2| for t >= steady_start + T4",
 }
 
 
@@ -303,6 +315,7 @@ class _Static:
     diverge_threshold: float
     jacobian_samples: tuple
     theta2: tuple
+    alpha: tuple = (3.0, 3.0, 1.0)
 
 
 def _rollout_stats(arm, gains, ref, s, cfg: _Static) -> dict:
@@ -313,7 +326,8 @@ def _rollout_stats(arm, gains, ref, s, cfg: _Static) -> dict:
     plant0 = loop0[0]
     f_dtype = ref.q.dtype
     t_ss = cfg.steady_start
-    t_delta = t_ss - 10.0 / gains.wo  # (2,) the observer's memory before the window
+    t_delta = theory.theorem1_restart(t_ss, gains.wo, cfg.alpha)  # (2,) Theorem 1's t_r
+    t_five = t_ss + theory.theorem2_time(gains.wc)  # (2,) eq. (55) holds from here
     finite_umax = jnp.isfinite(s.u_max)
     z2 = jnp.zeros(2, f_dtype)
     z23 = jnp.zeros((2, 3), f_dtype)
@@ -321,10 +335,12 @@ def _rollout_stats(arm, gains, ref, s, cfg: _Static) -> dict:
                 sej=jnp.zeros((), f_dtype), su=jnp.zeros((), f_dtype),
                 umax=jnp.zeros((), f_dtype), nsat=z2, xi_max=z23, xi_ss=z23,
                 n_ss=jnp.zeros((), f_dtype), delta=z2, f_prev=z2, xi0=z2,
-                tr_max=jnp.zeros((2, 2), f_dtype))
+                tr_max=jnp.zeros((2, 2), f_dtype), xi_r=z23, e_ss=jnp.zeros((2, 2), f_dtype),
+                tr_t5=jnp.zeros((2, 2), f_dtype))
 
     def step(carry, inputs):
         inp, x_ref = inputs
+        first_at = partial(theory.is_first_sample, inp.t, inp.k, cfg.dt)
         loop, acc = carry
         loop, ((q, qd, y, u, d, z, f_true), now) = guarded(loop, inp)
         u = jnp.where(now, 0.0, u)
@@ -347,7 +363,11 @@ def _rollout_stats(arm, gains, ref, s, cfg: _Static) -> dict:
             f_prev=f_true,
             xi0=jnp.where(inp.k == 0, jnp.abs(q - y) + jnp.abs(qd) + jnp.abs(f_true),
                           acc["xi0"]),
-            tr_max=jnp.where(ss, jnp.maximum(acc["tr_max"], tr), acc["tr_max"]))
+            tr_max=jnp.where(ss, jnp.maximum(acc["tr_max"], tr), acc["tr_max"]),
+            xi_r=jnp.where(first_at(t_delta)[:, None], xi, acc["xi_r"]),
+            e_ss=jnp.where(first_at(t_ss), tr, acc["e_ss"]),
+            tr_t5=jnp.where((inp.t >= t_five)[:, None], jnp.maximum(acc["tr_t5"], tr),
+                            acc["tr_t5"]))
         return (loop, acc), None
 
     ((_, _, diverged, first), acc), _ = jax.lax.scan(step, (loop0, acc0), (xs, ref.x))
@@ -365,6 +385,10 @@ def _rollout_stats(arm, gains, ref, s, cfg: _Static) -> dict:
         obs_err_rms=bad(jnp.sqrt(acc["xi_ss"] / jnp.maximum(acc["n_ss"], 1.0))),
         delta=bad(acc["delta"]), xi_sum0=acc["xi0"],
         track_err_max=bad(acc["tr_max"]), e0=e0, e_s0=jnp.sum(e0, axis=-1),
+        xi_start=acc["xi_r"], e_start=acc["e_ss"], track_err_T5=bad(acc["tr_t5"]),
+        T1_s=theory.theorem1_time(gains.wo, cfg.alpha), T4_s=t_five - t_ss,
+        delta_apriori=theory.reference_disturbance_rate(plant_arm(arm, s), gains.b0, ref, s,
+                                                        t_delta),
     )
     return out
 
@@ -510,15 +534,12 @@ def _add_bounds(results: dict, alpha, t_start: float) -> None:
 
     Computed after the sharded rollouts, on one device and one array shape, so that the
     bounds are bit-identical whatever the device count."""
-    wo, wc = jnp.asarray(results["wo_eff"]), jnp.asarray(results["wc_eff"])
-    sigma = theory.theorem1_bound(wo, jnp.asarray(results["delta"]),
-                                  jnp.asarray(results["xi_sum0"]), alpha)
-    e0 = jnp.asarray(results.pop("e0"))
-    lam = theory.theorem2_bound(wc[..., None], sigma[..., None, :],
-                                jnp.asarray(results["e_s0"])[..., None])[..., 0, :]
-    steady = theory.tracking_bound(wc, sigma, e0, t_start)
+    results.pop("e0")
+    bounds = theory.window_bounds(results["wo_eff"], results["wc_eff"], results["delta"],
+                                  results["delta_apriori"], results["xi_start"],
+                                  results["e_start"], alpha)
     div = results["diverged"] > 0.5
-    for name, v in (("sigma", sigma), ("lambda_paper", lam), ("lambda_steady", steady)):
+    for name, v in bounds.items():
         v = np.asarray(v, results["delta"].dtype)
         results[name] = np.where(div.reshape(div.shape + (1,) * (v.ndim - 1)), np.inf, v)
 
@@ -597,7 +618,8 @@ def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
             n = ref.t.shape[0]
             js = tuple(int(k) for k in np.linspace(0, n - 1, jacobian_samples + 2)[1:-1])
             cfg = _Static(dt_v, eso, integrator, substeps, float(steady_start),
-                          float(diverge_threshold), js, tuple(float(x) for x in theta2))
+                          float(diverge_threshold), js, tuple(float(x) for x in theta2),
+                          tuple(float(a) for a in np.asarray(gains.alpha)))
             pnames = [nm for nm in names if nm != "dt"]
             sub = table[rows][:, [names.index(nm) for nm in pnames]]
             fns = _compiled_fns(arm_a, gains_a, ref, scen, tuple(pnames), cfg, sharding)
@@ -703,6 +725,7 @@ def save_csv(result: SweepResult, path) -> Any:
 
 REGIME = ("ZOH observer (eso='zoh'), nominal scenario (no noise, pulses or saturation), "
           "b0/b in [0.8, 1.25] at every theta2 the path visits, float64, t >= steady_start, "
+          "T1 <= steady_start, not diverged, "
           "wo T <= 0.6 (the ZOH observer sees f one sample late, adding about delta T to "
           "|xi3|, which reaches the 3 delta / wo of eq. 38 as wo T -> 1)")
 CAUSES = ("diverged", "saturation", "noise", "Euler discretisation", "b0 mismatch",
@@ -830,16 +853,56 @@ def boundary_agreement(predicted_unstable: np.ndarray, diverged: np.ndarray) -> 
             "adjacent": adj}
 
 
-def theorem1_check(result: SweepResult) -> dict:
-    """Fraction of non-diverged points whose measured steady observer errors lie below the
-    Theorem 1 bound, per joint and component (2, 3), and overall (all six at once)."""
+def in_regime(result: SweepResult) -> np.ndarray:
+    """Bool (point shape): the points of ``REGIME`` that did not diverge.
+
+    ZOH observer, no noise, no torque limit, float64 (from ``attrs``); per point b0/b in
+    [0.8, 1.25] over the theta2 samples (``b_range``), wo T <= 0.6 and T1 <= steady_start."""
+    d, a = result.data, result.attrs
+    dt = _grid_coord(result, "dt")[..., None] if "dt" in result.coords else a["dt"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        matched = np.all((d["b0_eff"] / d["b_range"][..., 1] >= 0.8)
+                         & (d["b0_eff"] / d["b_range"][..., 0] <= 1.25), axis=-1)
+    fixed = (a.get("eso") == "zoh" and not np.any(np.asarray(a.get("noise_std", 0.0)) > 0)
+             and not np.any(np.isfinite(a.get("u_max", [np.inf]))) and a.get("dtype") ==
+             "float64" and a.get("scenario") == "nominal")
+    per_point = (matched & np.all(d["wo_eff"] * dt <= 0.6, axis=-1)
+                 & np.all(d["T1_s"] <= a["steady_start"], axis=-1) & (d["diverged"] < 0.5))
+    return per_point & fixed
+
+
+def _bound_check(result: SweepResult, measured: str, bound: str) -> dict:
+    """Fractions of the regime's points with ``measured`` <= ``bound`` (module doc)."""
     d = result.data
-    ok = d["diverged"] < 0.5
-    below = d["obs_err_max"] <= d["sigma"]
+    ok = in_regime(result)
+    trailing = d[measured].shape[len(result.shape):]
+    below = d[measured] <= d[bound]
     with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = np.where(ok[..., None, None], d["obs_err_max"] / d["sigma"], np.nan)
-    return {"below_fraction": below[ok].mean(axis=0) if ok.any() else np.full((2, 3), np.nan),
-            "all_below_fraction": float(below.all(axis=(-2, -1))[ok].mean()) if ok.any()
-            else float("nan"),
-            "max_ratio": np.nanmax(ratio.reshape(-1, 2, 3), axis=0) if ok.any()
-            else np.full((2, 3), np.nan)}
+        ratio = (d[measured] / d[bound])[ok]
+    return {"below_fraction": below[ok].mean(axis=0) if ok.any() else np.full(trailing, np.nan),
+            "all_below_fraction": float(below[ok].reshape(ok.sum(), -1).all(-1).mean())
+            if ok.any() else float("nan"),
+            "max_ratio": ratio.max(axis=0) if ok.any() else np.full(trailing, np.nan),
+            "n_points": int(ok.sum()), "regime": REGIME}
+
+
+def theorem1_check(result: SweepResult) -> dict:
+    """Theorem 1 on the regime's points (``in_regime``): the fraction whose measured steady
+    observer errors lie below sigma, per joint and component (2, 3), and overall (all six at
+    once), the largest ratio err / sigma, the number of points and the regime; under
+    ``"apriori"`` the same with the a-priori delta."""
+    out = _bound_check(result, "obs_err_max", "sigma")
+    out["apriori"] = {k: v for k, v in _bound_check(result, "obs_err_max", "sigma_apriori").items()
+                      if k != "regime"}
+    return out
+
+
+def theorem2_check(result: SweepResult) -> dict:
+    """Theorem 2 on the regime's points: measured |e1|, |e2| (t >= steady_start) against the
+    bound restarted at steady_start (``lambda_steady``), shaped like ``theorem1_check``
+    (joint x component (2, 2)); under ``"printed"`` eq. (55) as printed (``lambda_paper``)
+    against the errors for t >= steady_start + T4 (``track_err_T5``)."""
+    out = _bound_check(result, "track_err_max", "lambda_steady")
+    out["printed"] = {k: v for k, v in _bound_check(result, "track_err_T5", "lambda_paper").items()
+                      if k != "regime"}
+    return out
