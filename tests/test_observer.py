@@ -84,6 +84,14 @@ INT_CASES = {
     "discrete_eso-euler_delayed": lambda x: discrete_eso(x(500), x(55), 1e-3, "euler_delayed"),
     "discrete_eso-per_joint": lambda x: discrete_eso(jnp.array([x(500), x(200)]),
                                                      jnp.array([x(20), x(55)]), 1e-3),
+    # a whole-second period, so that dt can be an int too
+    "zoh_observer_gain-int_dt": lambda x: zoh_observer_gain(x(2), x(1)),
+    "discrete_eso-zoh-int_dt": lambda x: discrete_eso(x(2), x(3), x(1), "zoh"),
+    "discrete_eso-euler-int_dt": lambda x: discrete_eso(x(1), x(3), x(1), "euler",
+                                                        (x(3), x(3), x(1))),
+    "eso_update": lambda x: eso_update(discrete_eso(jnp.array([x(500), x(200)]), x(55), 1e-3),
+                                       jnp.array([[x(1), x(2), x(3)], [x(0), x(1), x(0)]]),
+                                       jnp.array([x(2), x(1)]), jnp.array([x(1), x(0)])),
 }
 
 
