@@ -139,13 +139,14 @@ def grid32():
                     progress=False)
 
 
-def test_theorems_hold_at_every_point_of_a_32x32_regime_grid(grid32):
+def test_theorems_hold_at_every_point_of_a_32x32_regime_grid(grid32, tmp_path):
     """Measured observer and tracking errors below the Theorem 1 and 2 bounds at all 1024
     points: Theorem 1 restarted at t_r = 0.5 s - T1 (corrected eq. 38, measured and a-priori
     delta), Theorem 2 restarted at 0.5 s (free response of e(0.5 s) plus the L1 bound), and
     eq. (55) as printed with e_s taken at 0.5 s, for t >= 0.5 s + T4."""
     d = grid32.data
     assert sw.in_regime(grid32).all()
+    assert sw.in_regime(sw.load_npz(sw.save_npz(grid32, tmp_path / "g.npz"))).all()
     for err, bound in (("obs_err_max", "sigma"), ("obs_err_max", "sigma_apriori"),
                        ("track_err_max", "lambda_steady"), ("track_err_T5", "lambda_paper")):
         bad = np.argwhere(np.any(d[err] > d[bound], axis=(-2, -1)))

@@ -863,8 +863,10 @@ def in_regime(result: SweepResult) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         matched = np.all((d["b0_eff"] / d["b_range"][..., 1] >= 0.8)
                          & (d["b0_eff"] / d["b_range"][..., 0] <= 1.25), axis=-1)
+    # a file's JSON attrs hold an infinite torque limit as null
+    u_max = np.array([np.inf if u is None else u for u in a.get("u_max", [np.inf])], float)
     fixed = (a.get("eso") == "zoh" and not np.any(np.asarray(a.get("noise_std", 0.0)) > 0)
-             and not np.any(np.isfinite(a.get("u_max", [np.inf]))) and a.get("dtype") ==
+             and not np.any(np.isfinite(u_max)) and a.get("dtype") ==
              "float64" and a.get("scenario") == "nominal")
     per_point = (matched & np.all(d["wo_eff"] * dt <= 0.6, axis=-1)
                  & np.all(d["T1_s"] <= a["steady_start"], axis=-1) & (d["diverged"] < 0.5))
