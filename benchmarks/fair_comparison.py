@@ -92,7 +92,7 @@ def comparison(ratios=RATIOS, scenarios=SCENARIOS, arms=ARMS, plan=None, dt: flo
     if not ratios or min(ratios) <= 0:
         raise ValueError(f"ratios={ratios} is out of range; allowed a non-empty list of values > 0")
     plan = lj.OctagonPlan() if plan is None else plan
-    lad, pid = lj.paper_gains("simulation")
+    lad, pid = (lj.as_arrays(g) for g in lj.paper_gains("simulation"))  # one program per type
     cases = []
     for arm_name in arms:
         arm = _arm(arm_name)

@@ -32,15 +32,21 @@ worst case over theta2 samples spanning the range the default octagon reference 
 2.42 rad).
 
 **Theorem 1** (eq. 38): ``observer_constants(alpha) -> (nu, mu)`` from eq. (30) and (33),
-``theorem1_bound(wo, delta, xi_sum0, alpha)`` the bounds sigma_i, i = 1, 2, 3, and
-``observer_errors`` / ``disturbance_rate`` / ``initial_error_sum`` that measure xi tilde,
-delta = sup |df/dt| and xi_sum(0) from a ``Trajectory``.
+``theorem1_bound(wo, delta, xi0, alpha, scaling)`` the bounds sigma_i, i = 1, 2, 3 (the
+proof's initial-error scaling by default, the printed one selectable), ``theorem1_time`` the
+T1 of (31) and ``theorem1_restart`` the initial time t0 - T1 from which the bound covers a
+window t >= t0; ``observer_errors`` / ``observer_error_at`` / ``disturbance_rate`` /
+``initial_error_sum`` measure xi tilde, delta = sup |df/dt| and xi_sum(0) from a
+``Trajectory``, and ``reference_disturbance`` / ``reference_disturbance_rate`` give f and
+delta a priori from the planned reference and the inverse dynamics.
 
 **Theorem 2** (eq. 55-58): ``theorem2_bound(wc, sigma, e_s0)`` as printed (with the typo
-k12 = 2 wc of the paper corrected) and ``tracking_bound(wc, sigma)``, the steady-state bound
-that the convolution (46) actually gives (see its docstring: the printed lambda_2 does not
-hold). ``routh_hurwitz`` with ``observer_polynomial`` / ``controller_polynomial`` checks the
-polynomials of (22) and (23).
+k12 = 2 wc of the paper corrected), valid from ``theorem2_time`` (T4 of (49)) after its
+initial time, and ``tracking_bound(wc, sigma, e0)``, what the convolution (46) gives with the
+free response of e at the initial time (see its docstring: the printed lambda_2 does not
+hold). ``window_bounds`` applies both theorems to a window t >= t0 of one run (docs/model.md,
+"Theorem 1 on a window" and "Theorem 2"). ``routh_hurwitz`` with ``observer_polynomial`` /
+``controller_polynomial`` checks the polynomials of (22) and (23).
 
 **The nonlinear discrete loop**: ``loop_jacobian`` is the Jacobian of one closed-loop step
 (plant + observer + controller of ``ladrc_jax.rollout.closed_loop``) with respect to its
@@ -428,7 +434,7 @@ def reference_disturbance(arm, b0, ref, scenario=None):
 
 
 def reference_disturbance_rate(arm, b0, ref, scenario=None, t_start=0.0):
-    """A-priori delta: sup over t >= t_start of |df*/dt| along the reference, (...,) -> (2,).
+    """A-priori delta: sup over t >= t_start of |df*/dt| along the reference, shape (2,).
 
     First differences of ``reference_disturbance`` (rad/s^3), the same estimator that
     ``disturbance_rate`` applies to the rollout's f_true. It is what delta is when the arm
@@ -465,7 +471,7 @@ def is_first_sample(t_k, k, dt, t):
 
 def _first_at(out, t):
     """Index of the first sample with t_k >= t (``t`` may be traced; per joint (2,))."""
-    return jnp.argmax(out.t[:, None] >= jnp.asarray(t, out.t.dtype)[..., None].T, axis=0)
+    return jnp.argmax(out.t[:, None] >= jnp.reshape(jnp.asarray(t, out.t.dtype), (1, -1)), axis=0)
 
 
 def observer_error_at(out, t=0.0):
@@ -638,7 +644,7 @@ def operating_point(arm, gains: LADRCGains, ref, k, scenario):
     q, qd, qdd, t = ref.q[k], ref.qd[k], ref.qdd[k], ref.t[k]
     u = (mass_matrix(true_arm, q) @ qdd + bias_forces(true_arm, q, qd)
          + sc.friction(scenario, qd) - sc.disturbance(scenario, t))
-    z = jnp.stack([q, qd, qdd - gains.b0 * u], axis=-1)
+    z = jnp.stack([q, qd, qdd - jnp.asarray(gains.b0, u.dtype) * u], axis=-1)
     inp = StepInput(jnp.asarray(k), t, q, qd, qdd, jnp.zeros_like(q))
     return PlantState(q, qd), LADRCState(z, u), inp
 

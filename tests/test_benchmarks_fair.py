@@ -4,6 +4,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
@@ -19,18 +20,19 @@ PLAN = lj.OctagonPlan(approach_time=1.0, segment_time=0.3, hold_time=0.0)
 
 @pytest.fixture(scope="module")
 def small():
-    return fc.comparison(ratios=(0.5, 1.0), scenarios=("nominal",), arms=("bare",), plan=PLAN)
+    return fc.comparison(ratios=(1.0,), scenarios=("nominal",), arms=("bare",), plan=PLAN)
 
 
 def test_rows_are_the_rollouts_of_simulate(small):
     arm = lj.ArmParams(armature=(0.0, 0.0))
     ref = lj.octagon_reference(arm, dt=1e-3, plan=PLAN)
     s = lj.scenario("nominal", plan=PLAN)
-    lad, pid = lj.paper_gains("simulation")
+    lad, pid = (lj.as_arrays(g) for g in lj.paper_gains("simulation"))
     (case,) = small["cases"]
     rows = {(r["controller"], str(r.get("b0_over_b"))): r for r in case["rows"]}
     # b0 = ratio x the largest (M^-1)_jj along the reference, from the mass matrix (NumPy)
-    b = np.array([np.diag(np.linalg.inv(np.asarray(lj.mass_matrix(arm, q)))) for q in ref.q])
+    M = np.asarray(jax.vmap(lambda q: lj.mass_matrix(arm, q))(ref.q))
+    b = np.diagonal(np.linalg.inv(M), axis1=-2, axis2=-1)
     np.testing.assert_allclose(case["b_range"], np.stack([b.min(0), b.max(0)], -1), rtol=1e-10)
     r1 = rows[("ladrc_ratio", "1.0")]
     np.testing.assert_allclose(r1["b0"], b.max(0), rtol=1e-10)

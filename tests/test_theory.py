@@ -352,6 +352,11 @@ def _int_gains(x):
                          alpha=(x(3), x(3), x(1)))
 
 
+def _int_run(x, ref):
+    """A rollout with ``x``-typed gains (ints give the float run: test ``simulate``)."""
+    return lj.simulate(lj.ArmParams(), _int_gains(x), ref, lj.scenario("nominal", plan=SHORT))
+
+
 INT_CASES = {
     "linear_closed_loop-continuous": lambda x, ref: th.linear_closed_loop(x(30), x(500), x(55),
                                                                           x(525)),
@@ -391,6 +396,21 @@ INT_CASES = {
     "reference_disturbance_rate": lambda x, ref: th.reference_disturbance_rate(
         lj.ArmParams(), [x(20), x(55)], ref, t_start=x(1)),
     "is_first_sample": lambda x, ref: th.is_first_sample(x(2), x(2), x(1), x(2)),
+    "reference_disturbance": lambda x, ref: th.reference_disturbance(lj.ArmParams(),
+                                                                     [x(20), x(55)], ref),
+    # sample indices stay ints: only the gains change type
+    "operating_point": lambda x, ref: th.operating_point(lj.ArmParams(), _int_gains(x), ref,
+                                                         100, lj.scenario("nominal")),
+    "loop_spectral_radius": lambda x, ref: th.loop_spectral_radius(
+        lj.ArmParams(), _int_gains(x), ref, [100, 400], dt=1e-3),
+    **{name: (lambda x, ref, f=f: f(_int_run(x, ref), x(1))) for name, f in (
+        ("observer_error_at", th.observer_error_at), ("tracking_error_at", th.tracking_error_at),
+        ("disturbance_rate", th.disturbance_rate),
+        ("steady_observer_error", th.steady_observer_error),
+        ("steady_tracking_error", th.steady_tracking_error))},
+    **{name: (lambda x, ref, f=f: f(_int_run(x, ref))) for name, f in (
+        ("observer_errors", th.observer_errors), ("initial_error_sum", th.initial_error_sum),
+        ("tracking_errors", th.tracking_errors))},
     "simulate": lambda x, ref: lj.simulate(lj.ArmParams(), _int_gains(x), ref,
                                            lj.scenario("nominal", plan=SHORT)),
     "simulate-pid": lambda x, ref: lj.simulate(

@@ -529,7 +529,7 @@ def _host_radius(mats: np.ndarray) -> np.ndarray:
     return np.where(ok, rho, np.inf).astype(mats.dtype)
 
 
-def _add_bounds(results: dict, alpha, t_start: float) -> None:
+def _add_bounds(results: dict, alpha) -> None:
     """Theorem 1 and 2 bounds from the measured statistics, for all points at once.
 
     Computed after the sharded rollouts, on one device and one array shape, so that the
@@ -630,7 +630,7 @@ def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
                 results[k][rows] = v
     finally:
         bar.close()
-    _add_bounds(results, gains.alpha, float(steady_start))
+    _add_bounds(results, gains.alpha)
     if "rho_loop" not in results:
         results["rho_loop"] = np.full(table.shape[0], np.nan, results["rms_error_m"].dtype)
     data = {k: results[k].reshape(shape + results[k].shape[1:]) for k in FIELDS}
