@@ -172,6 +172,9 @@ def build_parser() -> Parser:
     _add_demo(sub)
     _add_simulate(sub)
     _add_analyze(sub)
+    from ladrc_jax.cli_identify import register
+
+    register(sub)
     for ep in sorted(entry_points(group="ladrc_jax.commands"), key=lambda e: e.name):
         ep.load()(sub)
     return parser

@@ -129,6 +129,10 @@ def _excitation_cost(x, period, L, limits, samples, friction_vel, weight):
     return jnp.log(normalized_condition(Y)) + weight * over / samples
 
 
+_cost_and_grad = jax.jit(jax.value_and_grad(_excitation_cost),
+                         static_argnames=("period", "L", "samples", "friction_vel", "weight"))
+
+
 def optimize_excitation(period: float = 5.0, harmonics: int = 5, cycles: int = 12, *,
                         limits: Limits = Limits(), friction_vel: float = 0.01, seed: int = 0,
                         restarts: int = 3, samples: int = 200, maxiter: int = 150):
@@ -158,9 +162,8 @@ def optimize_excitation(period: float = 5.0, harmonics: int = 5, cycles: int = 1
     check_range("limits.qd_max", vmax, 0.0)
     check_range("limits.qdd_max", amax, 0.0)
     L = harmonics
-    cost = jax.jit(jax.value_and_grad(partial(
-        _excitation_cost, period=period, L=L, limits=(lo, hi, vmax, amax), samples=samples,
-        friction_vel=friction_vel, weight=1e4)))
+    cost = partial(_cost_and_grad, period=float(period), L=L, limits=(lo, hi, vmax, amax),
+                   samples=samples, friction_vel=float(friction_vel), weight=1e4)
     rng = np.random.default_rng(seed)
     best = None
     for _ in range(restarts):
@@ -210,3 +213,31 @@ def plan_condition(plan: FourierPlan, friction_vel: float = 0.01, samples: int =
     q, qd, qdd = fourier_samples(plan.period, jnp.asarray(plan.q0), jnp.asarray(plan.a),
                                  jnp.asarray(plan.b), t)
     return float(normalized_condition(regressor(q, qd, qdd, friction_vel).reshape(-1, 12)))
+
+
+def plan_rows(plan: FourierPlan) -> list:
+    """The ``[plan]`` rows (key, value, unit) of a "fourier" plan file (``files.save_plan``)."""
+    check_plan(plan)
+    return [("period", float(plan.period), "s"), ("cycles", int(plan.cycles), "periods"),
+            ("q0", np.asarray(plan.q0, float).tolist(), "rad, angles at every period start"),
+            ("a", np.asarray(plan.a, float).tolist(), "rad/s, cos amplitudes, joint x harmonic"),
+            ("b", np.asarray(plan.b, float).tolist(), "rad/s, sin amplitudes, joint x harmonic")]
+
+
+def build_fourier(t, arm: ArmParams, dt: float, path) -> Reference:
+    """``files.PLAN_KINDS["fourier"]``: the ``Reference`` of a "fourier" ``[plan]`` table.
+
+    Keys: period (s), cycles, q0 (2,) rad, a and b (2, L) rad/s; the series starts every
+    period at q0 with zero velocity and acceleration, so harmonic 1 of a and b is set from
+    the others when the file is read (``_rest_start``).
+    """
+    t.allow(["kind", "period", "cycles", "q0", "a", "b"])
+    a = t.numbers("a", "rad/s", (2, -1))
+    b = t.numbers("b", "rad/s", (2, -1))
+    if a.shape != b.shape or a.shape[1] < 2:
+        raise ValueError(f"a, b: shapes {a.shape}, {b.shape} are not allowed; expected equal"
+                         " (2, L) with L >= 2")
+    a, b = (np.asarray(v) for v in _rest_start(jnp.asarray(a), jnp.asarray(b)))
+    plan = FourierPlan(t.number("period", "s", lo=0.0, lo_open=True),
+                       t.integer("cycles", "periods", lo=1), t.numbers("q0", "rad", (2,)), a, b)
+    return fourier_reference(plan, arm, dt)

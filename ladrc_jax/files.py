@@ -533,7 +533,13 @@ def _octagon(t: Table, arm: ArmParams, dt: float, path: Path):
 # [plan] kind -> builder(table, arm, dt, path) -> Reference. A builder calls ``table.allow``
 # with its keys (``kind`` included) and reads them with the typed getters, so every error
 # names its key; ``path`` is the plan file (data files named in it resolve from its folder).
-PLAN_KINDS: dict[str, PlanBuilder] = {"octagon": _octagon}
+def _fourier(t: Table, arm: ArmParams, dt: float, path: Path):
+    from ladrc_jax.excitation import build_fourier
+
+    return build_fourier(t, arm, dt, path)
+
+
+PLAN_KINDS: dict[str, PlanBuilder] = {"octagon": _octagon, "fourier": _fourier}
 
 
 def load_plan(path: str | os.PathLike, arm: ArmParams = ArmParams(), dt: float = 1e-3):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ladrc_jax.dynamics import ArmCoefficients, arm_coefficients
+from ladrc_jax.dynamics import ArmCoefficients, base_coefficients
 from ladrc_jax.params import ArmParams
 from ladrc_jax.trig import sincos
 
@@ -60,14 +60,8 @@ def coefficients(pi) -> ArmCoefficients:
                            a2=m11_c, a4=a4, a5=a5)
 
 
-def base_of_arm(arm: ArmParams) -> np.ndarray:
-    """The 6 base coefficients of ``arm`` (rod model, payload and armature included)."""
-    c = arm_coefficients(arm)
-    return np.array([float(v) for v in (c.m11, c.m11_c, c.m12, c.m22, c.a4, c.a5)])
-
-
 def true_parameters(arm: ArmParams, viscous=(0.0, 0.0), coulomb=(0.0, 0.0),
                     tau_offset=(0.0, 0.0)) -> np.ndarray:
-    """The (12,) ``pi`` of a rod-model arm with the given friction and offset (SI units)."""
-    return np.concatenate([base_of_arm(arm), np.ravel(viscous), np.ravel(coulomb),
+    """The (12,) ``pi`` of ``arm`` (payload left out) with the given friction and offset."""
+    return np.concatenate([np.asarray(base_coefficients(arm), float), np.ravel(viscous), np.ravel(coulomb),
                            np.ravel(tau_offset)]).astype(float)

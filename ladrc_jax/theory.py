@@ -177,6 +177,13 @@ def true_input_gains(arm, theta2=OCTAGON_THETA2):
     return input_gains(arm, q)
 
 
+def input_gain_range(arm, samples: int = 721) -> list:
+    """[[min, max] joint 1, [min, max] joint 2] of b = diag(M^-1) over theta2 in [-pi, pi]
+    (rad/s^2 per N m, the arm's payload included)."""
+    b = np.asarray(true_input_gains(arm, np.linspace(-np.pi, np.pi, samples)))
+    return [[float(b[:, j].min()), float(b[:, j].max())] for j in range(2)]
+
+
 def stability_radius(gains: LADRCGains, arm, dt, eso="zoh", theta2=OCTAGON_THETA2,
                      plant="exact"):
     """Worst-case spectral radius of each joint's discrete linear loop, shape (2,).

@@ -158,6 +158,7 @@ def design_summary(arm, gains, *, dt: float = 1e-3, eso: str = "zoh",
     """
     import ladrc_jax as lj
     from ladrc_jax import margins as mg
+    from ladrc_jax.theory import input_gain_range
 
     plant = {"rk4": "exact", "euler": "euler", "semi_implicit": "semi_implicit"}[integrator]
     g = lj.as_arrays(type(gains)(*(np.asarray(f, float) for f in gains)))
@@ -185,7 +186,8 @@ def design_summary(arm, gains, *, dt: float = 1e-3, eso: str = "zoh",
                        "torque_rms_Nm": None if div else m["rms_torque_Nm"], "diverged": div}
     ratio = (np.asarray(g.wo) / np.asarray(g.wc)).tolist() if isinstance(
         g, lj.LADRCGains) else None
-    return {"margins": margins, "paper_scenarios": paper, "wo_over_wc": ratio}
+    return {"margins": margins, "paper_scenarios": paper, "wo_over_wc": ratio,
+            "b_range": input_gain_range(arm)}
 
 
 def design_lines(label: str, d: dict) -> list:
@@ -203,6 +205,10 @@ def design_lines(label: str, d: dict) -> list:
                      f" {f(m['gain_margin_down_db'], '.1f')} dB, delay margin"
                      f" {f(dm, '.2f')}"
                      f" ms, noise->torque {f(m['noise_to_torque'], '.0f')} N m/rad")
+    if d.get("b_range") is not None:
+        lines.append("  arm b(theta2) over theta2 in [-pi, pi]: " + ", ".join(
+            f"joint {j + 1} {lo:.2f} .. {hi:.2f}" for j, (lo, hi) in enumerate(d["b_range"]))
+            + " rad/s^2/(N m)")
     if d["wo_over_wc"] is not None:
         lines.append("  wo/wc " + ", ".join(f"{r:.1f}" for r in d["wo_over_wc"]))
     return lines
