@@ -56,6 +56,7 @@ def register(sub) -> None:
     q.add_argument("--friction-vel", type=positive_float, default=0.01,
                    help="Coulomb velocity scale (rad/s)")
     q.add_argument("--seed", type=int, default=0, help="random starts' seed")
+    q.add_argument("--restarts", type=int, default=3, help="random starts of the optimiser")
     q.set_defaults(func=run_excite)
 
 
@@ -69,7 +70,7 @@ def run_excite(args) -> int:
                        tuple(args.qdd_max))
     plan, kappa = ex.optimize_excitation(args.period, args.harmonics, args.cycles,
                                          limits=limits, friction_vel=args.friction_vel,
-                                         seed=args.seed)
+                                         seed=args.seed, restarts=max(1, args.restarts))
     lo, hi, v, a = ex.plan_extremes(plan)
     save_plan(args.out, "fourier", ex.plan_rows(plan),
               header=f"Fourier excitation; normalised regressor condition number {kappa:.3g}")

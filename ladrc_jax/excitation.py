@@ -59,6 +59,7 @@ def _rest_start(a, b):
     return a, b
 
 
+@jax.jit
 def fourier_samples(period, q0, a, b, t):
     """(q, qd, qdd) of the series at times ``t`` (n,), each (n, 2); rad, rad/s, rad/s^2."""
     wf = 2 * jnp.pi / period

@@ -13,6 +13,7 @@ constant actuator torque offset. See docs/identification.md.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -26,6 +27,7 @@ PARAM_NAMES = BASE_NAMES + ("viscous1", "viscous2", "coulomb1", "coulomb2",
 PARAM_UNITS = ("kg m^2",) * 4 + ("N m",) * 2 + ("N m s/rad",) * 2 + ("N m",) * 4
 
 
+@jax.jit
 def regressor(q, qd, qdd, friction_vel: float = 0.01):
     """Y(q, qd, qdd) with u = Y pi for ``pi`` ordered as ``PARAM_NAMES``.
 

@@ -1,0 +1,84 @@
+"""ladrc-jax excite and identify: files written, loadable, and bad logs exit 2 naming why."""
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ladrc_jax as lj
+from ladrc_jax.cli import main
+from ladrc_jax.excitation import FourierPlan, _rest_start, fourier_samples
+from ladrc_jax.files import load_arm, load_plan
+from ladrc_jax.logs import Log, write_log
+from ladrc_jax.regressor import PARAM_NAMES, regressor, true_parameters
+
+PI = true_parameters(lj.ArmParams(m1=1.0, m2=0.2), (0.03, 0.01), (0.05, 0.02), (0.02, 0.01))
+
+
+def _exact_log(q2_moves=True, seconds=6.0):
+    """Torques from the regressor along a smooth trajectory (no noise)."""
+    rng = np.random.default_rng(0)
+    a, b = _rest_start(jnp.asarray(rng.normal(0, 0.5, (2, 4))),
+                       jnp.asarray(rng.normal(0, 0.5, (2, 4))))
+    t = jnp.arange(0.0, seconds, 1e-3)
+    q, qd, qdd = (np.array(v) for v in fourier_samples(3.0, jnp.array([0.1, 0.9]), a, b, t))
+    if not q2_moves:
+        q[:, 1], qd[:, 1], qdd[:, 1] = 0.9, 0.0, 0.0
+    tau = np.asarray(regressor(q, qd, qdd)) @ PI
+    return Log(np.asarray(t), q, tau, None, 1e-3)
+
+
+def test_identify_writes_a_loadable_arm_and_its_summary(tmp_path, capsys):
+    log = write_log(tmp_path / "log.csv", _exact_log())
+    assert main(["identify", str(log), "--out", str(tmp_path / "out")]) == 0
+    out = tmp_path / "out"
+    arm = load_arm(out / "arm.toml")
+    np.testing.assert_allclose(arm.base, PI[:6], rtol=5e-3)
+    np.testing.assert_allclose(arm.viscous, PI[6:8], rtol=0.05)
+    np.testing.assert_allclose(arm.coulomb, PI[8:10], rtol=0.05)
+    s = json.loads((out / "summary.json").read_text())
+    assert list(s["parameters"]) == list(PARAM_NAMES)
+    assert s["parameters"]["m11"]["value"] == pytest.approx(float(arm.base[0]))
+    assert 1.0 <= s["condition_number"] < 1e3
+    b = np.asarray(lj.input_gains(arm, np.stack([np.zeros(721), np.linspace(-np.pi, np.pi,
+                                                                           721)], -1)))
+    np.testing.assert_allclose(s["b_range"], [[b[:, 0].min(), b[:, 0].max()],
+                                              [b[:, 1].min(), b[:, 1].max()]], rtol=1e-9)
+    res = np.loadtxt(out / "residuals.csv", delimiter=",", skiprows=1)
+    assert res.shape[1] == 7 and np.sqrt(np.mean(res[:, 5:] ** 2)) < 1e-3
+    assert (out / "identify.png").stat().st_size > 10_000
+    assert "condition number" in capsys.readouterr().out
+
+
+def test_rank_deficient_log_exits_2_naming_parameters(tmp_path, capsys):
+    log = write_log(tmp_path / "still.csv", _exact_log(q2_moves=False))
+    assert main(["identify", str(log), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "not identifiable" in err and "m22" in err and "viscous2" in err
+    assert not (tmp_path / "o" / "arm.toml").exists()
+
+
+@pytest.mark.parametrize("text, message", [
+    ("t,q1,q2,tau1\n0,0,0,0\n", "missing column(s) tau2"),
+    ("t,q1,q2,tau1,tau2\n0,0,0,0,0\n1,0,0,0,0\n0.5,0,0,0,0\n", "not strictly increasing"),
+    ("t,q1,q2,tau1,tau2\n0,0,0,0,0\n0.001,nan,0,0,0\n", "NaN"),
+    ("t,q1,q2,tau1,tau2\n" + "".join(f"{i / 1000},0,0,0,0\n" for i in range(300)), "too short"),
+])
+def test_bad_logs_exit_2(tmp_path, capsys, text, message):
+    p = tmp_path / "bad.csv"
+    p.write_text(text)
+    assert main(["identify", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+
+
+def test_excite_writes_a_plan_that_loads(tmp_path, capsys):
+    out = tmp_path / "plan.toml"
+    assert main(["excite", "--out", str(out), "--harmonics", "3", "--cycles", "2",
+                 "--period", "4", "--restarts", "1"]) == 0
+    ref = load_plan(out, lj.ArmParams(), 1e-3)
+    assert ref.t.shape == (8001,)
+    assert np.all(np.abs(np.asarray(ref.qd)) <= 3.0) and np.all(np.abs(ref.q) <= 2.6)
+    np.testing.assert_allclose(ref.qd[0], 0.0, atol=1e-12)
+    assert "condition number" in capsys.readouterr().out
