@@ -69,7 +69,15 @@ def filtered(log: Log, cutoff: float = 10.0, order: int = 4) -> Filtered:
 
     q = lp(log.q)
     qd = lp(log.qd) if log.qd is not None else np.gradient(q, log.dt, axis=0)
-    return Filtered(q, qd, np.gradient(qd, log.dt, axis=0), lp(log.tau))
+    return Filtered(q, qd, np.gradient(qd, log.dt, axis=0), lp(centred_torque(log.tau)))
+
+
+def centred_torque(tau: np.ndarray) -> np.ndarray:
+    """Torque at the sample instants: row k of a log is held over [t_k, t_k+1), so the torque
+    centred on t_k is the mean of rows k-1 and k (row 0 kept)."""
+    out = np.array(tau, dtype=float)
+    out[1:] = 0.5 * (tau[1:] + tau[:-1])
+    return out
 
 
 def _lowpass(x, dt: float, cutoff: float, order: int):

@@ -17,16 +17,22 @@ PI = true_parameters(lj.ArmParams(m1=1.0, m2=0.2), (0.03, 0.01), (0.05, 0.02), (
 
 
 def _exact_log(q2_moves=True, seconds=6.0):
-    """Torques from the regressor along a smooth trajectory (no noise)."""
+    """Torques from the regressor along a smooth trajectory (no noise); row k holds the
+    torque at t_k + T/2, the middle of the period it is held over."""
     rng = np.random.default_rng(0)
     a, b = _rest_start(jnp.asarray(rng.normal(0, 0.5, (2, 4))),
                        jnp.asarray(rng.normal(0, 0.5, (2, 4))))
     t = jnp.arange(0.0, seconds, 1e-3)
-    q, qd, qdd = (np.array(v) for v in fourier_samples(3.0, jnp.array([0.1, 0.9]), a, b, t))
-    if not q2_moves:
-        q[:, 1], qd[:, 1], qdd[:, 1] = 0.9, 0.0, 0.0
-    tau = np.asarray(regressor(q, qd, qdd)) @ PI
-    return Log(np.asarray(t), q, tau, None, 1e-3)
+
+    def at(times):
+        q, qd, qdd = (np.array(v) for v in fourier_samples(3.0, jnp.array([0.1, 0.9]), a, b,
+                                                            times))
+        if not q2_moves:
+            q[:, 1], qd[:, 1], qdd[:, 1] = 0.9, 0.0, 0.0
+        return q, qd, qdd
+
+    tau = np.asarray(regressor(*at(t + 0.5e-3))) @ PI
+    return Log(np.asarray(t), at(t)[0], tau, None, 1e-3)
 
 
 def test_identify_writes_a_loadable_arm_and_its_summary(tmp_path, capsys):

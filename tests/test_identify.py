@@ -88,8 +88,9 @@ def test_identified_arm_is_the_plant_of_the_rollout():
     q, qd, u = (rng.uniform(-2, 2, (30, 2)) for _ in range(3))
     fric = sc.friction_model(sc.scenario("nominal"), arm)
     want = lj.forward_dynamics(arm, q, qd, u - fric(qd))
-    rod = lj.forward_dynamics(ROD, q, qd, u - sc.friction_model(sc.scenario("nominal"),
-                                                                ROD._replace(**FRICTION))(qd))
+    rod_arm = lj.as_arrays(ROD._replace(**FRICTION))
+    rod = lj.forward_dynamics(rod_arm, q, qd,
+                              u - sc.friction_model(sc.scenario("nominal"), rod_arm)(qd))
     np.testing.assert_allclose(want, rod, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(plant_accelerations(jnp.asarray(PI), 0.01, q, qd, u), want,
                                rtol=1e-12, atol=1e-12)
