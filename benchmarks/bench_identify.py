@@ -49,40 +49,51 @@ def main() -> None:
     plan, kappa = optimize_excitation(period, cycles=max(1, round(args.seconds / period)))
     ref = fourier_reference(plan, dt=1e-3)
     _, pid = lj.paper_gains()
-    print(f"excitation: {plan.cycles} x {period:g} s, plan condition number {kappa:.3g},"
-          f" {ref.t.shape[0]} samples")
+    print(
+        f"excitation: {plan.cycles} x {period:g} s, plan condition number {kappa:.3g},"
+        f" {ref.t.shape[0]} samples"
+    )
 
     def errors(pi):
         e = 100 * (np.asarray(pi) - pi_true) / np.abs(pi_true)
         return np.abs(e[:6]).max(), np.abs(e[6:10]).max(), e
 
     for seed in range(args.seeds):
-        log = simulated_log(TrueArm(pi_true), pid, ref, noise_std=1e-4, torque_noise=0.02,
-                            seed=seed)
+        log = simulated_log(
+            TrueArm(pi_true), pid, ref, noise_std=1e-4, torque_noise=0.02, seed=seed
+        )
         times = []
         for _ in range(2):
             t0 = time.perf_counter()
             res, f = idf.identify(log)
             times.append(time.perf_counter() - t0)
         b, fr, e = errors(res.pi)
-        print(f"\nseed {seed}: least squares cold {times[0]:.2f} s, warm {times[1]:.2f} s;"
-              f" condition {res.ls.condition:.3g}; max error base {b:.2f} %, friction"
-              f" {fr:.2f} %; replay RMS {1e3 * res.replay_rms:.4f} mrad")
-        print("  errors (%): " + ", ".join(f"{n} {v:+.2f}" for n, v in zip(PARAM_NAMES, e,
-                                                                          strict=True)))
+        print(
+            f"\nseed {seed}: least squares cold {times[0]:.2f} s, warm {times[1]:.2f} s;"
+            f" condition {res.ls.condition:.3g}; max error base {b:.2f} %, friction"
+            f" {fr:.2f} %; replay RMS {1e3 * res.replay_rms:.4f} mrad"
+        )
+        print(
+            "  errors (%): "
+            + ", ".join(f"{n} {v:+.2f}" for n, v in zip(PARAM_NAMES, e, strict=True))
+        )
 
         t0 = time.perf_counter()
         pi_lm, _, rms0, rms_lm = idf.refine(res.pi, log, f)
         t_lm = time.perf_counter() - t0
         b, fr, _ = errors(pi_lm)
-        print(f"  refine, Levenberg-Marquardt: {t_lm:.2f} s, replay RMS {1e3 * rms0:.4f} ->"
-              f" {1e3 * rms_lm:.4f} mrad; max error base {b:.2f} %, friction {fr:.2f} %")
+        print(
+            f"  refine, Levenberg-Marquardt: {t_lm:.2f} s, replay RMS {1e3 * rms0:.4f} ->"
+            f" {1e3 * rms_lm:.4f} mrad; max error base {b:.2f} %, friction {fr:.2f} %"
+        )
 
         pi_adam, rms_adam, t_adam = _adam(idf, res.pi, log, f, args.adam_steps, jnp)
         b, fr, _ = errors(pi_adam)
-        print(f"  refine, optax Adam ({args.adam_steps} steps, relative parameters, lr 1e-3):"
-              f" {t_adam:.2f} s, replay RMS {1e3 * rms_adam:.4f} mrad; max error base"
-              f" {b:.2f} %, friction {fr:.2f} %")
+        print(
+            f"  refine, optax Adam ({args.adam_steps} steps, relative parameters, lr 1e-3):"
+            f" {t_adam:.2f} s, replay RMS {1e3 * rms_adam:.4f} mrad; max error base"
+            f" {b:.2f} %, friction {fr:.2f} %"
+        )
 
 
 def _adam(idf, pi0, log, f, steps, jnp):
@@ -97,8 +108,9 @@ def _adam(idf, pi0, log, f, steps, jnp):
     scale = jnp.asarray(np.where(np.abs(pi0) > 1e-9, np.abs(pi0), 1e-3))
 
     def loss(x):
-        q = idf.replay_windows(jnp.asarray(pi0) + scale * x, q0, qd0, tau, friction_vel=0.01,
-                               dt=float(log.dt))
+        q = idf.replay_windows(
+            jnp.asarray(pi0) + scale * x, q0, qd0, tau, friction_vel=0.01, dt=float(log.dt)
+        )
         return jnp.mean((q - y) ** 2)
 
     opt = optax.adam(1e-3)

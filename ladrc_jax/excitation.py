@@ -78,8 +78,9 @@ def check_plan(plan: FourierPlan) -> FourierPlan:
         raise ValueError(f"FourierPlan.cycles={plan.cycles!r} is out of range; allowed int >= 1")
     a, b = np.asarray(plan.a, float), np.asarray(plan.b, float)
     if a.ndim != 2 or a.shape[0] != 2 or a.shape != b.shape:
-        raise ValueError(f"FourierPlan.a, b: shapes {a.shape}, {b.shape} are not allowed;"
-                         " expected equal (2, L)")
+        raise ValueError(
+            f"FourierPlan.a, b: shapes {a.shape}, {b.shape} are not allowed; expected equal (2, L)"
+        )
     if np.shape(plan.q0) != (2,):
         raise ValueError(f"FourierPlan.q0: shape {np.shape(plan.q0)} is not allowed; expected (2,)")
     for name, v in (("q0", plan.q0), ("a", a), ("b", b)):
@@ -88,8 +89,9 @@ def check_plan(plan: FourierPlan) -> FourierPlan:
     return plan
 
 
-def fourier_reference(plan: FourierPlan, arm: ArmParams = ArmParams(), dt: float = 1e-3
-                      ) -> Reference:
+def fourier_reference(
+    plan: FourierPlan, arm: ArmParams = ArmParams(), dt: float = 1e-3
+) -> Reference:
     """The ``Reference`` of ``plan`` sampled every ``dt`` over ``cycles`` periods.
 
     Returns
@@ -102,8 +104,13 @@ def fourier_reference(plan: FourierPlan, arm: ArmParams = ArmParams(), dt: float
     n = int(round(plan.cycles * plan.period / dt)) + 1
     dtype = jnp.result_type(float)
     t = jnp.arange(n, dtype=dtype) * dt
-    q, qd, qdd = fourier_samples(plan.period, jnp.asarray(plan.q0, dtype),
-                                 jnp.asarray(plan.a, dtype), jnp.asarray(plan.b, dtype), t)
+    q, qd, qdd = fourier_samples(
+        plan.period,
+        jnp.asarray(plan.q0, dtype),
+        jnp.asarray(plan.a, dtype),
+        jnp.asarray(plan.b, dtype),
+        t,
+    )
     J = jacobian(arm, q)
     xd = jnp.einsum("nij,nj->ni", J, qd)
     xdd = jnp.einsum("nij,nj->ni", J, qdd) + jnp.einsum("nij,nj->ni", jacobian_dot(arm, q, qd), qd)
@@ -118,25 +125,38 @@ def normalized_condition(Y) -> jax.Array:
 
 
 def _excitation_cost(x, period, L, limits, samples, friction_vel, weight):
-    q0, a, b = x[:2], x[2:2 + 2 * L].reshape(2, L), x[2 + 2 * L:].reshape(2, L)
+    q0, a, b = x[:2], x[2 : 2 + 2 * L].reshape(2, L), x[2 + 2 * L :].reshape(2, L)
     a, b = _rest_start(a, b)
     t = jnp.linspace(0.0, period, samples, endpoint=False)
     q, qd, qdd = fourier_samples(period, q0, a, b, t)
     Y = regressor(q, qd, qdd, friction_vel).reshape(-1, 12)
     lo, hi, vmax, amax = (jnp.asarray(v) for v in limits)
-    over = (jnp.sum(jax.nn.relu(q - hi) ** 2 + jax.nn.relu(lo - q) ** 2)
-            + jnp.sum(jax.nn.relu(jnp.abs(qd) - vmax) ** 2)
-            + jnp.sum(jax.nn.relu(jnp.abs(qdd) - amax) ** 2) / jnp.max(amax / vmax) ** 2)
+    over = (
+        jnp.sum(jax.nn.relu(q - hi) ** 2 + jax.nn.relu(lo - q) ** 2)
+        + jnp.sum(jax.nn.relu(jnp.abs(qd) - vmax) ** 2)
+        + jnp.sum(jax.nn.relu(jnp.abs(qdd) - amax) ** 2) / jnp.max(amax / vmax) ** 2
+    )
     return jnp.log(normalized_condition(Y)) + weight * over / samples
 
 
-_cost_and_grad = jax.jit(jax.value_and_grad(_excitation_cost),
-                         static_argnames=("period", "L", "samples", "friction_vel", "weight"))
+_cost_and_grad = jax.jit(
+    jax.value_and_grad(_excitation_cost),
+    static_argnames=("period", "L", "samples", "friction_vel", "weight"),
+)
 
 
-def optimize_excitation(period: float = 5.0, harmonics: int = 5, cycles: int = 12, *,
-                        limits: Limits = Limits(), friction_vel: float = 0.01, seed: int = 0,
-                        restarts: int = 3, samples: int = 200, maxiter: int = 150):
+def optimize_excitation(
+    period: float = 5.0,
+    harmonics: int = 5,
+    cycles: int = 12,
+    *,
+    limits: Limits = Limits(),
+    friction_vel: float = 0.01,
+    seed: int = 0,
+    restarts: int = 3,
+    samples: int = 200,
+    maxiter: int = 150,
+):
     """Fourier coefficients minimising the normalised regressor's condition number.
 
     Parameters
@@ -163,16 +183,27 @@ def optimize_excitation(period: float = 5.0, harmonics: int = 5, cycles: int = 1
     check_range("limits.qd_max", vmax, 0.0)
     check_range("limits.qdd_max", amax, 0.0)
     L = harmonics
-    cost = partial(_cost_and_grad, period=float(period), L=L, limits=(lo, hi, vmax, amax),
-                   samples=samples, friction_vel=float(friction_vel), weight=1e4)
+    cost = partial(
+        _cost_and_grad,
+        period=float(period),
+        L=L,
+        limits=(lo, hi, vmax, amax),
+        samples=samples,
+        friction_vel=float(friction_vel),
+        weight=1e4,
+    )
     rng = np.random.default_rng(seed)
     best = None
     for _ in range(restarts):
         amp = 0.5 * vmax[:, None] / L * rng.standard_normal((2, 2 * L))
-        x0 = np.concatenate([(lo + hi) / 2 + 0.1 * (hi - lo) * rng.uniform(-1, 1, 2),
-                             amp.ravel()])
-        res = minimize(lambda x: tuple(np.asarray(v, float) for v in cost(x)), x0, jac=True,
-                       method="L-BFGS-B", options={"maxiter": maxiter})
+        x0 = np.concatenate([(lo + hi) / 2 + 0.1 * (hi - lo) * rng.uniform(-1, 1, 2), amp.ravel()])
+        res = minimize(
+            lambda x: tuple(np.asarray(v, float) for v in cost(x)),
+            x0,
+            jac=True,
+            method="L-BFGS-B",
+            options={"maxiter": maxiter},
+        )
         plan = _feasible(_plan_of(res.x, L, period, cycles), limits)
         kappa = plan_condition(plan, friction_vel, samples)
         if best is None or kappa < best[1]:
@@ -181,18 +212,23 @@ def optimize_excitation(period: float = 5.0, harmonics: int = 5, cycles: int = 1
 
 
 def _plan_of(x, L, period, cycles) -> FourierPlan:
-    a, b = _rest_start(jnp.asarray(x[2:2 + 2 * L]).reshape(2, L),
-                       jnp.asarray(x[2 + 2 * L:]).reshape(2, L))
-    return FourierPlan(float(period), int(cycles), np.asarray(x[:2], float), np.asarray(a),
-                       np.asarray(b))
+    a, b = _rest_start(
+        jnp.asarray(x[2 : 2 + 2 * L]).reshape(2, L), jnp.asarray(x[2 + 2 * L :]).reshape(2, L)
+    )
+    return FourierPlan(
+        float(period), int(cycles), np.asarray(x[:2], float), np.asarray(a), np.asarray(b)
+    )
 
 
 def plan_extremes(plan: FourierPlan, samples: int = 4000):
     """(q min, q max, max |qd|, max |qdd|) over one period, each (2,)."""
     t = jnp.linspace(0.0, plan.period, samples, endpoint=False)
-    q, qd, qdd = (np.asarray(v) for v in fourier_samples(plan.period, jnp.asarray(plan.q0),
-                                                         jnp.asarray(plan.a),
-                                                         jnp.asarray(plan.b), t))
+    q, qd, qdd = (
+        np.asarray(v)
+        for v in fourier_samples(
+            plan.period, jnp.asarray(plan.q0), jnp.asarray(plan.a), jnp.asarray(plan.b), t
+        )
+    )
     return q.min(0), q.max(0), np.abs(qd).max(0), np.abs(qdd).max(0)
 
 
@@ -202,8 +238,9 @@ def _feasible(plan: FourierPlan, limits: Limits) -> FourierPlan:
     q0 = np.clip(plan.q0, lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo))
     plan = plan._replace(q0=q0)
     qmin, qmax, v, acc = plan_extremes(plan)
-    room = np.minimum((hi - q0) / np.maximum(qmax - q0, 1e-12),
-                      (q0 - lo) / np.maximum(q0 - qmin, 1e-12))
+    room = np.minimum(
+        (hi - q0) / np.maximum(qmax - q0, 1e-12), (q0 - lo) / np.maximum(q0 - qmin, 1e-12)
+    )
     s = np.minimum(1.0, 0.999 * np.minimum.reduce([room, vmax / v, amax / acc]))[:, None]
     return plan._replace(a=np.asarray(plan.a) * s, b=np.asarray(plan.b) * s)
 
@@ -211,18 +248,22 @@ def _feasible(plan: FourierPlan, limits: Limits) -> FourierPlan:
 def plan_condition(plan: FourierPlan, friction_vel: float = 0.01, samples: int = 400) -> float:
     """Normalised condition number of the regressor over one period of ``plan``."""
     t = jnp.linspace(0.0, plan.period, samples, endpoint=False)
-    q, qd, qdd = fourier_samples(plan.period, jnp.asarray(plan.q0), jnp.asarray(plan.a),
-                                 jnp.asarray(plan.b), t)
+    q, qd, qdd = fourier_samples(
+        plan.period, jnp.asarray(plan.q0), jnp.asarray(plan.a), jnp.asarray(plan.b), t
+    )
     return float(normalized_condition(regressor(q, qd, qdd, friction_vel).reshape(-1, 12)))
 
 
 def plan_rows(plan: FourierPlan) -> list:
     """The ``[plan]`` rows (key, value, unit) of a "fourier" plan file (``files.save_plan``)."""
     check_plan(plan)
-    return [("period", float(plan.period), "s"), ("cycles", int(plan.cycles), "periods"),
-            ("q0", np.asarray(plan.q0, float).tolist(), "rad, angles at every period start"),
-            ("a", np.asarray(plan.a, float).tolist(), "rad/s, cos amplitudes, joint x harmonic"),
-            ("b", np.asarray(plan.b, float).tolist(), "rad/s, sin amplitudes, joint x harmonic")]
+    return [
+        ("period", float(plan.period), "s"),
+        ("cycles", int(plan.cycles), "periods"),
+        ("q0", np.asarray(plan.q0, float).tolist(), "rad, angles at every period start"),
+        ("a", np.asarray(plan.a, float).tolist(), "rad/s, cos amplitudes, joint x harmonic"),
+        ("b", np.asarray(plan.b, float).tolist(), "rad/s, sin amplitudes, joint x harmonic"),
+    ]
 
 
 def build_fourier(t, arm: ArmParams, dt: float, path) -> Reference:
@@ -236,9 +277,15 @@ def build_fourier(t, arm: ArmParams, dt: float, path) -> Reference:
     a = t.numbers("a", "rad/s", (2, -1))
     b = t.numbers("b", "rad/s", (2, -1))
     if a.shape != b.shape or a.shape[1] < 2:
-        raise ValueError(f"a, b: shapes {a.shape}, {b.shape} are not allowed; expected equal"
-                         " (2, L) with L >= 2")
+        raise ValueError(
+            f"a, b: shapes {a.shape}, {b.shape} are not allowed; expected equal (2, L) with L >= 2"
+        )
     a, b = (np.asarray(v) for v in _rest_start(jnp.asarray(a), jnp.asarray(b)))
-    plan = FourierPlan(t.number("period", "s", lo=0.0, lo_open=True),
-                       t.integer("cycles", "periods", lo=1), t.numbers("q0", "rad", (2,)), a, b)
+    plan = FourierPlan(
+        t.number("period", "s", lo=0.0, lo_open=True),
+        t.integer("cycles", "periods", lo=1),
+        t.numbers("q0", "rad", (2,)),
+        a,
+        b,
+    )
     return fourier_reference(plan, arm, dt)

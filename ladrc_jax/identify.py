@@ -96,8 +96,9 @@ def _edge(log: Log, cutoff: float) -> int:
 def check_identifiable(Y: np.ndarray, names=PARAM_NAMES, rcond: float = RCOND) -> float:
     """Condition number of the column-normalised ``Y`` (rows, p); ``LogError`` if rank-deficient.
 
-    A column of (near) zeros (norm below 1e-6 of the largest), or a null direction (singular value below ``rcond`` s_max), makes the
-    parameters with a weight above 0.1 in that direction not identifiable; they are named.
+    A column of (near) zeros (norm below 1e-6 of the largest), or a null direction (singular
+    value below ``rcond`` s_max), makes the parameters with a weight above 0.1 in that
+    direction not identifiable; they are named.
     """
     norms = np.linalg.norm(Y, axis=0)
     zero = norms <= 1e-6 * norms.max()
@@ -110,15 +111,18 @@ def check_identifiable(Y: np.ndarray, names=PARAM_NAMES, rcond: float = RCOND) -
         bad |= set(kept[np.abs(v) > 0.1])
     if bad:
         rank = int(np.sum(~weak))
-        raise LogError(f"the data do not excite the model: regressor rank {rank} of {len(names)}"
-                       f" (rcond {rcond:g}); not identifiable: "
-                       f"{', '.join(names[i] for i in sorted(bad))}"
-                       " (move every joint in both directions, e.g. ladrc-jax excite)")
+        raise LogError(
+            f"the data do not excite the model: regressor rank {rank} of {len(names)}"
+            f" (rcond {rcond:g}); not identifiable: "
+            f"{', '.join(names[i] for i in sorted(bad))}"
+            " (move every joint in both directions, e.g. ladrc-jax excite)"
+        )
     return float(s[0] / s[-1])
 
 
-def least_squares(log: Log, *, friction_vel: float = 0.01, cutoff: float = 10.0,
-                  order: int = 4) -> tuple[LeastSquares, Filtered]:
+def least_squares(
+    log: Log, *, friction_vel: float = 0.01, cutoff: float = 10.0, order: int = 4
+) -> tuple[LeastSquares, Filtered]:
     """Weighted least squares on the inverse-dynamics regressor with filtered derivatives.
 
     Returns
@@ -130,10 +134,13 @@ def least_squares(log: Log, *, friction_vel: float = 0.01, cutoff: float = 10.0,
     step = max(1, int(np.floor(1.0 / (4.0 * cutoff * log.dt))))
     sl = slice(e, f.q.shape[0] - e, step)
     if f.q[sl].shape[0] < 3 * len(PARAM_NAMES):
-        raise LogError(f"too short: {f.q[sl].shape[0]} samples after trimming the filter"
-                       " transients; need a longer log")
-    Y = _lowpass(np.asarray(regressor(f.q, f.qd, f.qdd, friction_vel)), log.dt, cutoff,
-                 order)[sl]  # (m, 2, p)
+        raise LogError(
+            f"too short: {f.q[sl].shape[0]} samples after trimming the filter"
+            " transients; need a longer log"
+        )
+    Y = _lowpass(np.asarray(regressor(f.q, f.qd, f.qdd, friction_vel)), log.dt, cutoff, order)[
+        sl
+    ]  # (m, 2, p)
     tau = f.tau[sl]
     check_identifiable(Y.reshape(-1, Y.shape[-1]))
     pi = np.linalg.lstsq(Y.reshape(-1, Y.shape[-1]), tau.ravel(), rcond=None)[0]
@@ -151,13 +158,15 @@ def least_squares(log: Log, *, friction_vel: float = 0.01, cutoff: float = 10.0,
 
 # --- simulation error -------------------------------------------------------------------------
 
+
 def _replay_window(pi, friction_vel, dt, q0, qd0, tau):
     """Angles at the W steps after (q0, qd0) under the held torques ``tau`` (W, 2)."""
     from ladrc_jax.rollout import PlantState, integrate
 
     def step(s, u):
-        s = integrate(lambda q, qd: plant_accelerations(pi, friction_vel, q, qd, u), s, dt,
-                      "rk4", 1)
+        s = integrate(
+            lambda q, qd: plant_accelerations(pi, friction_vel, q, qd, u), s, dt, "rk4", 1
+        )
         return s, s.q
 
     return jax.lax.scan(step, PlantState(q0, qd0), tau)[1]
@@ -167,8 +176,7 @@ def _replay_window(pi, friction_vel, dt, q0, qd0, tau):
 def replay_windows(pi, q0, qd0, tau, *, friction_vel, dt):
     """Replay of each window: ``q0, qd0`` (K, 2) start states, ``tau`` (K, W, 2) held
     torques; returns (K, W, 2) angles at the W samples after each start (rad)."""
-    return jax.vmap(_replay_window, (None, None, None, 0, 0, 0))(pi, friction_vel, dt, q0, qd0,
-                                                                 tau)
+    return jax.vmap(_replay_window, (None, None, None, 0, 0, 0))(pi, friction_vel, dt, q0, qd0, tau)
 
 
 class Windows(NamedTuple):
@@ -193,8 +201,16 @@ def windows(log: Log, f: Filtered, window: float, cutoff: float) -> Windows:
     return Windows(starts, f.q[starts], f.qd[starts], log.tau[idx], log.q[idx + 1])
 
 
-def refine(pi0, log: Log, f: Filtered, *, friction_vel: float = 0.01, window: float = 0.2,
-           cutoff: float = 10.0, max_nfev: int = 20):
+def refine(
+    pi0,
+    log: Log,
+    f: Filtered,
+    *,
+    friction_vel: float = 0.01,
+    window: float = 0.2,
+    cutoff: float = 10.0,
+    max_nfev: int = 20,
+):
     """Levenberg-Marquardt on the windowed simulation error, started at ``pi0``.
 
     Returns
@@ -217,9 +233,14 @@ def refine(pi0, log: Log, f: Filtered, *, friction_vel: float = 0.01, window: fl
 
     jac = jax.jit(jax.jacfwd(resid))
     rms0 = float(np.sqrt(np.mean(np.asarray(resid(jnp.asarray(pi0, dtype))) ** 2)))
-    sol = lsq(lambda p: np.asarray(resid(jnp.asarray(p, dtype))), np.asarray(pi0, float),
-              jac=lambda p: np.asarray(jac(jnp.asarray(p, dtype))), method="lm",
-              x_scale="jac", max_nfev=max_nfev)
+    sol = lsq(
+        lambda p: np.asarray(resid(jnp.asarray(p, dtype))),
+        np.asarray(pi0, float),
+        jac=lambda p: np.asarray(jac(jnp.asarray(p, dtype))),
+        method="lm",
+        x_scale="jac",
+        max_nfev=max_nfev,
+    )
     r = sol.fun
     s2 = float(r @ r) / max(1, r.size - sol.x.size)
     se = np.sqrt(s2 * np.diag(np.linalg.pinv(sol.jac.T @ sol.jac)))
@@ -247,8 +268,15 @@ class Identification(NamedTuple):
     friction_vel: float
 
 
-def identify(log: Log, *, friction_vel: float = 0.01, cutoff: float = 10.0, window: float = 0.2,
-             refine_fit: bool = False, max_nfev: int = 20) -> tuple[Identification, Filtered]:
+def identify(
+    log: Log,
+    *,
+    friction_vel: float = 0.01,
+    cutoff: float = 10.0,
+    window: float = 0.2,
+    refine_fit: bool = False,
+    max_nfev: int = 20,
+) -> tuple[Identification, Filtered]:
     """Identify the 12 parameters from ``log``: least squares, optionally refined.
 
     The refinement lowers the replay error but, on closed-loop logs with actuator noise, it
@@ -272,18 +300,31 @@ def identify(log: Log, *, friction_vel: float = 0.01, cutoff: float = 10.0, wind
     if not refine_fit:
         rms = replay_rms(ls.pi, log, f, friction_vel=friction_vel, window=window, cutoff=cutoff)
         return Identification(ls.pi, ls.se, ls, rms, rms, window, friction_vel), f
-    pi, se, rms0, rms = refine(ls.pi, log, f, friction_vel=friction_vel, window=window,
-                               cutoff=cutoff, max_nfev=max_nfev)
+    pi, se, rms0, rms = refine(
+        ls.pi, log, f, friction_vel=friction_vel, window=window, cutoff=cutoff, max_nfev=max_nfev
+    )
     return Identification(pi, se, ls, rms0, rms, window, friction_vel), f
 
 
-def replay_rms(pi, log: Log, f: Filtered, *, friction_vel: float = 0.01, window: float = 0.2,
-               cutoff: float = 10.0) -> float:
+def replay_rms(
+    pi,
+    log: Log,
+    f: Filtered,
+    *,
+    friction_vel: float = 0.01,
+    window: float = 0.2,
+    cutoff: float = 10.0,
+) -> float:
     """RMS angle error (rad) of the windowed replay of ``log`` under ``pi``."""
     wins = windows(log, f, window, cutoff)
-    q = replay_windows(jnp.asarray(pi), jnp.asarray(wins.q0), jnp.asarray(wins.qd0),
-                       jnp.asarray(wins.tau), friction_vel=float(friction_vel),
-                       dt=float(log.dt))
+    q = replay_windows(
+        jnp.asarray(pi),
+        jnp.asarray(wins.q0),
+        jnp.asarray(wins.qd0),
+        jnp.asarray(wins.tau),
+        friction_vel=float(friction_vel),
+        dt=float(log.dt),
+    )
     return float(np.sqrt(np.mean((np.asarray(q) - wins.y) ** 2)))
 
 
@@ -295,6 +336,7 @@ def identified_arm(pi, arm: ArmParams = ArmParams()) -> ArmParams:
 
 # --- outputs ----------------------------------------------------------------------------------
 
+
 def summary(res: Identification, log: Log, arm: ArmParams) -> dict:
     """JSON-ready summary: per-parameter value, standard error (also relative, %), the
     least-squares value and error, the condition number and the residuals."""
@@ -303,20 +345,25 @@ def summary(res: Identification, log: Log, arm: ArmParams) -> dict:
     params = {}
     for i, (name, unit) in enumerate(zip(PARAM_NAMES, PARAM_UNITS, strict=True)):
         v, se = float(res.pi[i]), float(res.se[i])
-        params[name] = {"value": v, "unit": unit, "se": se,
-                        "se_percent": 100 * se / abs(v) if v != 0 else None,
-                        "least_squares": float(res.ls.pi[i]),
-                        "least_squares_se": float(res.ls.se[i])}
-    return {"log": {"samples": int(log.t.size), "dt_s": float(log.dt),
-                    "duration_s": float(log.t[-1])},
-            "parameters": params,
-            "condition_number": res.ls.condition,
-            "least_squares_rows": res.ls.rows,
-            "torque_residual_rms_Nm": res.ls.residual_rms.tolist(),
-            "replay_window_s": res.window,
-            "replay_rms_rad": {"least_squares": res.replay_rms_ls, "final": res.replay_rms},
-            "friction_vel_rad_s": res.friction_vel,
-            "lengths_m": [float(arm.l1), float(arm.l2)]}
+        params[name] = {
+            "value": v,
+            "unit": unit,
+            "se": se,
+            "se_percent": 100 * se / abs(v) if v != 0 else None,
+            "least_squares": float(res.ls.pi[i]),
+            "least_squares_se": float(res.ls.se[i]),
+        }
+    return {
+        "log": {"samples": int(log.t.size), "dt_s": float(log.dt), "duration_s": float(log.t[-1])},
+        "parameters": params,
+        "condition_number": res.ls.condition,
+        "least_squares_rows": res.ls.rows,
+        "torque_residual_rms_Nm": res.ls.residual_rms.tolist(),
+        "replay_window_s": res.window,
+        "replay_rms_rad": {"least_squares": res.replay_rms_ls, "final": res.replay_rms},
+        "friction_vel_rad_s": res.friction_vel,
+        "lengths_m": [float(arm.l1), float(arm.l2)],
+    }
 
 
 def summary_lines(s: dict) -> list:
@@ -326,23 +373,34 @@ def summary_lines(s: dict) -> list:
         rel = "—" if p["se_percent"] is None else f"{p['se_percent']:.2f}"
         lines.append(f"{name:12s} {p['value']:12.6g} {p['se']:10.2e} {rel:>7s}  {p['unit']}")
     r = s["replay_rms_rad"]
-    lines += [f"condition number (normalised regressor) {s['condition_number']:.3g};"
-              f" torque residual RMS {', '.join(f'{v:.3g}' for v in s['torque_residual_rms_Nm'])}"
-              " N m",
-              f"replay RMS over {s['replay_window_s']:g} s windows: least squares"
-              f" {1e3 * r['least_squares']:.4f} mrad, final {1e3 * r['final']:.4f} mrad"]
+    lines += [
+        f"condition number (normalised regressor) {s['condition_number']:.3g};"
+        f" torque residual RMS {', '.join(f'{v:.3g}' for v in s['torque_residual_rms_Nm'])}"
+        " N m",
+        f"replay RMS over {s['replay_window_s']:g} s windows: least squares"
+        f" {1e3 * r['least_squares']:.4f} mrad, final {1e3 * r['final']:.4f} mrad",
+    ]
     if "b_range" in s:
-        lines.append("b(theta2) range: " + ", ".join(
-            f"joint {j + 1} {lo:.2f} .. {hi:.2f}" for j, (lo, hi) in enumerate(s["b_range"]))
-            + " rad/s^2/(N m)")
+        lines.append(
+            "b(theta2) range: "
+            + ", ".join(
+                f"joint {j + 1} {lo:.2f} .. {hi:.2f}" for j, (lo, hi) in enumerate(s["b_range"])
+            )
+            + " rad/s^2/(N m)"
+        )
     return lines
 
 
 def _replayed(res: Identification, log: Log, f: Filtered, cutoff: float):
     wins = windows(log, f, res.window, cutoff)
-    q = replay_windows(jnp.asarray(res.pi), jnp.asarray(wins.q0), jnp.asarray(wins.qd0),
-                       jnp.asarray(wins.tau), friction_vel=float(res.friction_vel),
-                       dt=float(log.dt))
+    q = replay_windows(
+        jnp.asarray(res.pi),
+        jnp.asarray(wins.q0),
+        jnp.asarray(wins.qd0),
+        jnp.asarray(wins.tau),
+        friction_vel=float(res.friction_vel),
+        dt=float(log.dt),
+    )
     idx = (wins.start[:, None] + 1 + np.arange(wins.y.shape[1])[None, :]).ravel()
     return idx, np.asarray(q).reshape(-1, 2), wins.y.reshape(-1, 2)
 
@@ -361,8 +419,9 @@ def write_residuals(path, res: Identification, log: Log, f: Filtered, cutoff: fl
     return atomic_write(path, write)
 
 
-def save_replay_figure(path, res: Identification, log: Log, f: Filtered, cutoff: float = 10.0,
-                       span: float = 3.0):
+def save_replay_figure(
+    path, res: Identification, log: Log, f: Filtered, cutoff: float = 10.0, span: float = 3.0
+):
     """Measured against replayed joints over the first ``span`` s, and the error over the log."""
     import matplotlib.pyplot as plt
 
@@ -375,8 +434,13 @@ def save_replay_figure(path, res: Identification, log: Log, f: Filtered, cutoff:
     for j in range(2):
         ax = axes[0, j]
         ax.plot(t[near], y[near, j], ".", ms=1.5, color="0.4", label="measured")
-        ax.plot(t[near], q[near, j], lw=1.0, color="tab:red",
-                label=f"model, {res.window:g} s replay windows")
+        ax.plot(
+            t[near],
+            q[near, j],
+            lw=1.0,
+            color="tab:red",
+            label=f"model, {res.window:g} s replay windows",
+        )
         ax.set_ylabel(f"q{j + 1} (rad)")
         ax.set_xlabel("t (s)")
         ax.legend(fontsize=8)
@@ -386,8 +450,10 @@ def save_replay_figure(path, res: Identification, log: Log, f: Filtered, cutoff:
         ax.set_ylabel(f"q{j + 1} measured - model (mrad)")
         ax.set_xlabel("t (s)")
         ax.grid(alpha=0.3)
-    fig.suptitle(f"identified model against the log (replay RMS {1e3 * res.replay_rms:.3f} mrad,"
-                 f" condition number {res.ls.condition:.3g})")
+    fig.suptitle(
+        f"identified model against the log (replay RMS {1e3 * res.replay_rms:.3f} mrad,"
+        f" condition number {res.ls.condition:.3g})"
+    )
     save_figure(fig, path)
     plt.close(fig)
     return Path(path)

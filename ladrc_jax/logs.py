@@ -77,8 +77,10 @@ def read_log(path) -> Log:
     header, rows = _table(path)
     missing = [c for c in REQUIRED if c not in header]
     if missing:
-        raise LogError(f"{path}: missing column(s) {', '.join(missing)}; required"
-                       f" {', '.join(REQUIRED)} (optional {', '.join(OPTIONAL)})")
+        raise LogError(
+            f"{path}: missing column(s) {', '.join(missing)}; required"
+            f" {', '.join(REQUIRED)} (optional {', '.join(OPTIONAL)})"
+        )
     names = list(REQUIRED) + [c for c in OPTIONAL if c in header]
     if len([c for c in OPTIONAL if c in header]) == 1:
         raise LogError(f"{path}: only one of the optional columns qd1, qd2 is present")
@@ -90,8 +92,9 @@ def read_log(path) -> Log:
                 data[i, j] = float(r[k])
             except (IndexError, ValueError):
                 cell = r[k] if k < len(r) else ""
-                raise LogError(f"{path}: row {i + 2}, column {c}: {cell!r} is not a number"
-                               ) from None
+                raise LogError(
+                    f"{path}: row {i + 2}, column {c}: {cell!r} is not a number"
+                ) from None
     bad = np.flatnonzero(~np.all(np.isfinite(data), axis=1))
     if bad.size:
         shown = ", ".join(str(b + 2) for b in bad[:5]) + (" ..." if bad.size > 5 else "")
@@ -108,18 +111,24 @@ def _uniform(path, cols: dict) -> Log:
     back = np.flatnonzero(steps <= 0)
     if back.size:
         k = back[0] + 1
-        raise LogError(f"{path}: time is not strictly increasing at row {k + 2}"
-                       f" (t = {t[k]:g} s after {t[k - 1]:g} s)")
+        raise LogError(
+            f"{path}: time is not strictly increasing at row {k + 2}"
+            f" (t = {t[k]:g} s after {t[k - 1]:g} s)"
+        )
     dt = float(np.median(steps))
     off = np.flatnonzero(np.abs(steps - dt) > JITTER * dt)
     if off.size:
         k = off[0] + 1
-        raise LogError(f"{path}: irregular sampling at row {k + 2}: interval"
-                       f" {steps[k - 1]:g} s against the median {dt:g} s (allowed +-10 %)")
+        raise LogError(
+            f"{path}: irregular sampling at row {k + 2}: interval"
+            f" {steps[k - 1]:g} s against the median {dt:g} s (allowed +-10 %)"
+        )
     duration = float(t[-1] - t[0])
     if n < MIN_SAMPLES or duration < MIN_DURATION:
-        raise LogError(f"{path}: too short: {n} samples over {duration:g} s; need at least"
-                       f" {MIN_SAMPLES} samples and {MIN_DURATION:g} s")
+        raise LogError(
+            f"{path}: too short: {n} samples over {duration:g} s; need at least"
+            f" {MIN_SAMPLES} samples and {MIN_DURATION:g} s"
+        )
     m = int(math.floor(duration / dt + 1e-6)) + 1
     grid = t[0] + dt * np.arange(m)
 
@@ -162,8 +171,9 @@ def plant_accelerations(pi, friction_vel, q, qd, tau):
     return accelerations(coefficients(pi), q, qd, tau + pi[10:12] - fric)
 
 
-def simulated_log(plant: TrueArm, gains, ref: Reference, *, noise_std=1e-4,
-                  torque_noise=0.0, seed: int = 0) -> Log:
+def simulated_log(
+    plant: TrueArm, gains, ref: Reference, *, noise_std=1e-4, torque_noise=0.0, seed: int = 0
+) -> Log:
     """A closed-loop experiment on ``plant`` following ``ref``, logged like a real one.
 
     The controller (``gains``: PID or LADRC) reads q plus Gaussian noise ``noise_std`` (rad);
@@ -180,8 +190,9 @@ def simulated_log(plant: TrueArm, gains, ref: Reference, *, noise_std=1e-4,
     noise = jnp.asarray(noise_std, dtype) * jax.random.normal(k1, (n, 2), dtype)
     tnoise = jnp.asarray(torque_noise, dtype) * jax.random.normal(k2, (n, 2), dtype)
     gains = type(gains)(*(jnp.asarray(g, dtype) for g in gains))
-    y, u = _closed_loop_log(jnp.asarray(plant.pi, dtype), float(plant.friction_vel), gains,
-                            ref, noise, tnoise, dt)
+    y, u = _closed_loop_log(
+        jnp.asarray(plant.pi, dtype), float(plant.friction_vel), gains, ref, noise, tnoise, dt
+    )
     return Log(t - t[0], np.asarray(y), np.asarray(u), None, dt)
 
 
@@ -200,8 +211,9 @@ def _closed_loop_log(pi, friction_vel, gains, ref, noise, tnoise, dt):
             y = plant.q + nk
             c, u, _ = ctrl.step(params, c, y, (qr, qdr, qddr), lambda v: (v, False))
             tau = u + tk
-            plant = integrate(lambda q, qd: plant_accelerations(pi, friction_vel, q, qd, tau),
-                              plant, dt, "rk4", 1)
+            plant = integrate(
+                lambda q, qd: plant_accelerations(pi, friction_vel, q, qd, tau), plant, dt, "rk4", 1
+            )
             return (plant, c), (y, u)
 
         p0 = PlantState(ref.q[0], jnp.zeros_like(ref.q[0]))

@@ -22,8 +22,14 @@ from ladrc_jax.params import ArmParams
 from ladrc_jax.trig import sincos
 
 BASE_NAMES = ("m11", "m11_c", "m12", "m22", "a4", "a5")
-PARAM_NAMES = BASE_NAMES + ("viscous1", "viscous2", "coulomb1", "coulomb2",
-                            "tau_offset1", "tau_offset2")
+PARAM_NAMES = BASE_NAMES + (
+    "viscous1",
+    "viscous2",
+    "coulomb1",
+    "coulomb2",
+    "tau_offset1",
+    "tau_offset2",
+)
 PARAM_UNITS = ("kg m^2",) * 4 + ("N m",) * 2 + ("N m s/rad",) * 2 + ("N m",) * 4
 
 
@@ -48,22 +54,54 @@ def regressor(q, qd, qdd, friction_vel: float = 0.01):
     w1, w2, a1, a2 = qd[..., 0], qd[..., 1], qdd[..., 0], qdd[..., 1]
     zero, one = jnp.zeros_like(w1), jnp.ones_like(w1)
     f1, f2 = jnp.tanh(w1 / friction_vel), jnp.tanh(w2 / friction_vel)
-    row1 = (a1, c2 * a1 + 0.5 * c2 * a2 - s2 * (w1 * w2 + 0.5 * w2**2), a2, zero, s1, s12,
-            w1, zero, f1, zero, -one, zero)
-    row2 = (zero, 0.5 * c2 * a1 + 0.5 * s2 * w1**2, a1, a2, zero, s12,
-            zero, w2, zero, f2, zero, -one)
+    row1 = (
+        a1,
+        c2 * a1 + 0.5 * c2 * a2 - s2 * (w1 * w2 + 0.5 * w2**2),
+        a2,
+        zero,
+        s1,
+        s12,
+        w1,
+        zero,
+        f1,
+        zero,
+        -one,
+        zero,
+    )
+    row2 = (
+        zero,
+        0.5 * c2 * a1 + 0.5 * s2 * w1**2,
+        a1,
+        a2,
+        zero,
+        s12,
+        zero,
+        w2,
+        zero,
+        f2,
+        zero,
+        -one,
+    )
     return jnp.stack([jnp.stack(row1, axis=-1), jnp.stack(row2, axis=-1)], axis=-2)
 
 
 def coefficients(pi) -> ArmCoefficients:
     """``ArmCoefficients`` of the base part ``pi[:6]`` (m12_c = m11_c / 2, a2 = m11_c)."""
     m11, m11_c, m12, m22, a4, a5 = (pi[i] for i in range(6))
-    return ArmCoefficients(m11=m11, m11_c=m11_c, m12=m12, m12_c=0.5 * m11_c, m22=m22,
-                           a2=m11_c, a4=a4, a5=a5)
+    return ArmCoefficients(
+        m11=m11, m11_c=m11_c, m12=m12, m12_c=0.5 * m11_c, m22=m22, a2=m11_c, a4=a4, a5=a5
+    )
 
 
-def true_parameters(arm: ArmParams, viscous=(0.0, 0.0), coulomb=(0.0, 0.0),
-                    tau_offset=(0.0, 0.0)) -> np.ndarray:
+def true_parameters(
+    arm: ArmParams, viscous=(0.0, 0.0), coulomb=(0.0, 0.0), tau_offset=(0.0, 0.0)
+) -> np.ndarray:
     """The (12,) ``pi`` of ``arm`` (payload left out) with the given friction and offset."""
-    return np.concatenate([np.asarray(base_coefficients(arm), float), np.ravel(viscous), np.ravel(coulomb),
-                           np.ravel(tau_offset)]).astype(float)
+    return np.concatenate(
+        [
+            np.asarray(base_coefficients(arm), float),
+            np.ravel(viscous),
+            np.ravel(coulomb),
+            np.ravel(tau_offset),
+        ]
+    ).astype(float)

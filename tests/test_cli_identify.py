@@ -8,7 +8,7 @@ import pytest
 
 import ladrc_jax as lj
 from ladrc_jax.cli import main
-from ladrc_jax.excitation import FourierPlan, _rest_start, fourier_samples
+from ladrc_jax.excitation import _rest_start, fourier_samples
 from ladrc_jax.files import load_arm, load_plan
 from ladrc_jax.logs import Log, write_log
 from ladrc_jax.regressor import PARAM_NAMES, regressor, true_parameters
@@ -20,13 +20,13 @@ def _exact_log(q2_moves=True, seconds=6.0):
     """Torques from the regressor along a smooth trajectory (no noise); row k holds the
     torque at t_k + T/2, the middle of the period it is held over."""
     rng = np.random.default_rng(0)
-    a, b = _rest_start(jnp.asarray(rng.normal(0, 0.5, (2, 4))),
-                       jnp.asarray(rng.normal(0, 0.5, (2, 4))))
+    a, b = _rest_start(
+        jnp.asarray(rng.normal(0, 0.5, (2, 4))), jnp.asarray(rng.normal(0, 0.5, (2, 4)))
+    )
     t = jnp.arange(0.0, seconds, 1e-3)
 
     def at(times):
-        q, qd, qdd = (np.array(v) for v in fourier_samples(3.0, jnp.array([0.1, 0.9]), a, b,
-                                                            times))
+        q, qd, qdd = (np.array(v) for v in fourier_samples(3.0, jnp.array([0.1, 0.9]), a, b, times))
         if not q2_moves:
             q[:, 1], qd[:, 1], qdd[:, 1] = 0.9, 0.0, 0.0
         return q, qd, qdd
@@ -47,10 +47,12 @@ def test_identify_writes_a_loadable_arm_and_its_summary(tmp_path, capsys):
     assert list(s["parameters"]) == list(PARAM_NAMES)
     assert s["parameters"]["m11"]["value"] == pytest.approx(float(arm.base[0]))
     assert 1.0 <= s["condition_number"] < 1e3
-    b = np.asarray(lj.input_gains(arm, np.stack([np.zeros(721), np.linspace(-np.pi, np.pi,
-                                                                           721)], -1)))
-    np.testing.assert_allclose(s["b_range"], [[b[:, 0].min(), b[:, 0].max()],
-                                              [b[:, 1].min(), b[:, 1].max()]], rtol=1e-9)
+    b = np.asarray(
+        lj.input_gains(arm, np.stack([np.zeros(721), np.linspace(-np.pi, np.pi, 721)], -1))
+    )
+    np.testing.assert_allclose(
+        s["b_range"], [[b[:, 0].min(), b[:, 0].max()], [b[:, 1].min(), b[:, 1].max()]], rtol=1e-9
+    )
     res = np.loadtxt(out / "residuals.csv", delimiter=",", skiprows=1)
     assert res.shape[1] == 7 and np.sqrt(np.mean(res[:, 5:] ** 2)) < 1e-3
     assert (out / "identify.png").stat().st_size > 10_000
@@ -65,12 +67,15 @@ def test_rank_deficient_log_exits_2_naming_parameters(tmp_path, capsys):
     assert not (tmp_path / "o" / "arm.toml").exists()
 
 
-@pytest.mark.parametrize("text, message", [
-    ("t,q1,q2,tau1\n0,0,0,0\n", "missing column(s) tau2"),
-    ("t,q1,q2,tau1,tau2\n0,0,0,0,0\n1,0,0,0,0\n0.5,0,0,0,0\n", "not strictly increasing"),
-    ("t,q1,q2,tau1,tau2\n0,0,0,0,0\n0.001,nan,0,0,0\n", "NaN"),
-    ("t,q1,q2,tau1,tau2\n" + "".join(f"{i / 1000},0,0,0,0\n" for i in range(300)), "too short"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("t,q1,q2,tau1\n0,0,0,0\n", "missing column(s) tau2"),
+        ("t,q1,q2,tau1,tau2\n0,0,0,0,0\n1,0,0,0,0\n0.5,0,0,0,0\n", "not strictly increasing"),
+        ("t,q1,q2,tau1,tau2\n0,0,0,0,0\n0.001,nan,0,0,0\n", "NaN"),
+        ("t,q1,q2,tau1,tau2\n" + "".join(f"{i / 1000},0,0,0,0\n" for i in range(300)), "too short"),
+    ],
+)
 def test_bad_logs_exit_2(tmp_path, capsys, text, message):
     p = tmp_path / "bad.csv"
     p.write_text(text)
@@ -81,8 +86,24 @@ def test_bad_logs_exit_2(tmp_path, capsys, text, message):
 
 def test_excite_writes_a_plan_that_loads(tmp_path, capsys):
     out = tmp_path / "plan.toml"
-    assert main(["excite", "--out", str(out), "--harmonics", "3", "--cycles", "2",
-                 "--period", "4", "--restarts", "1"]) == 0
+    assert (
+        main(
+            [
+                "excite",
+                "--out",
+                str(out),
+                "--harmonics",
+                "3",
+                "--cycles",
+                "2",
+                "--period",
+                "4",
+                "--restarts",
+                "1",
+            ]
+        )
+        == 0
+    )
     ref = load_plan(out, lj.ArmParams(), 1e-3)
     assert ref.t.shape == (8001,)
     assert np.all(np.abs(np.asarray(ref.qd)) <= 3.0) and np.all(np.abs(ref.q) <= 2.6)

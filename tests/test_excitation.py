@@ -9,8 +9,12 @@ from ladrc_jax import excitation as ex
 from ladrc_jax.files import FileFormatError, load_plan, save_plan
 
 RNG = np.random.default_rng(4)
-A, B = (np.asarray(v) for v in ex._rest_start(jnp.asarray(RNG.normal(0, 0.3, (2, 4))),
-                                               jnp.asarray(RNG.normal(0, 0.3, (2, 4)))))
+A, B = (
+    np.asarray(v)
+    for v in ex._rest_start(
+        jnp.asarray(RNG.normal(0, 0.3, (2, 4))), jnp.asarray(RNG.normal(0, 0.3, (2, 4)))
+    )
+)
 PLAN = ex.FourierPlan(4.0, 2, np.array([0.2, 1.0]), A, B)
 
 
@@ -24,10 +28,12 @@ def test_series_starts_at_rest_is_periodic_and_derivatives_match_differences():
     np.testing.assert_allclose(np.gradient(q, 1e-3, axis=0)[1:-1], qd[1:-1], atol=1e-5)
     np.testing.assert_allclose(np.gradient(qd, 1e-3, axis=0)[1:-1], qdd[1:-1], atol=1e-4)
     np.testing.assert_allclose(ref.x, lj.forward_kinematics(lj.ArmParams(), q), atol=1e-14)
-    np.testing.assert_allclose(np.gradient(np.asarray(ref.x), 1e-3, axis=0)[1:-1],
-                               np.asarray(ref.xd)[1:-1], atol=1e-5)
-    np.testing.assert_allclose(np.gradient(np.asarray(ref.xd), 1e-3, axis=0)[1:-1],
-                               np.asarray(ref.xdd)[1:-1], atol=1e-4)
+    np.testing.assert_allclose(
+        np.gradient(np.asarray(ref.x), 1e-3, axis=0)[1:-1], np.asarray(ref.xd)[1:-1], atol=1e-5
+    )
+    np.testing.assert_allclose(
+        np.gradient(np.asarray(ref.xd), 1e-3, axis=0)[1:-1], np.asarray(ref.xdd)[1:-1], atol=1e-4
+    )
 
 
 def test_optimised_plan_respects_limits_and_beats_a_random_one():

@@ -8,6 +8,7 @@ import ladrc_jax as lj
 from ladrc_jax import scenarios as sc
 from ladrc_jax.excitation import FourierPlan, _rest_start, fourier_reference
 from ladrc_jax.identify import (
+    centred_torque,
     identified_arm,
     identify,
     least_squares,
@@ -24,9 +25,13 @@ PI = true_parameters(ROD, **FRICTION)
 
 @pytest.fixture(scope="module")
 def log():
-    plan = FourierPlan(5.0, 12, np.array([0.0, 0.6]),
-                       np.array([[-1.44, 0.12, 0.1, 0.61, 0.62], [-0.57, 0.41, 0.11, -0.24, 0.28]]),
-                       np.array([[-0.14, 0.59, -0.17, 0.37, -0.41], [1.0, -0.57, -0.86, 0.64, 0.03]]))
+    plan = FourierPlan(
+        5.0,
+        12,
+        np.array([0.0, 0.6]),
+        np.array([[-1.44, 0.12, 0.1, 0.61, 0.62], [-0.57, 0.41, 0.11, -0.24, 0.28]]),
+        np.array([[-0.14, 0.59, -0.17, 0.37, -0.41], [1.0, -0.57, -0.86, 0.64, 0.03]]),
+    )
     a, b = _rest_start(jnp.asarray(plan.a), jnp.asarray(plan.b))
     plan = plan._replace(a=np.asarray(a), b=np.asarray(b))
     ref = fourier_reference(plan, dt=1e-3)
@@ -89,11 +94,13 @@ def test_identified_arm_is_the_plant_of_the_rollout():
     fric = sc.friction_model(sc.scenario("nominal"), arm)
     want = lj.forward_dynamics(arm, q, qd, u - fric(qd))
     rod_arm = lj.as_arrays(ROD._replace(**FRICTION))
-    rod = lj.forward_dynamics(rod_arm, q, qd,
-                              u - sc.friction_model(sc.scenario("nominal"), rod_arm)(qd))
+    rod = lj.forward_dynamics(
+        rod_arm, q, qd, u - sc.friction_model(sc.scenario("nominal"), rod_arm)(qd)
+    )
     np.testing.assert_allclose(want, rod, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(plant_accelerations(jnp.asarray(PI), 0.01, q, qd, u), want,
-                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        plant_accelerations(jnp.asarray(PI), 0.01, q, qd, u), want, rtol=1e-12, atol=1e-12
+    )
 
 
 def test_identified_arm_predicts_true_arm_tracking_within_5_percent(log):
@@ -105,3 +112,15 @@ def test_identified_arm_predicts_true_arm_tracking_within_5_percent(log):
     lad, _ = lj.paper_gains()
     rms = [lj.tracking_metrics(lj.simulate(a, lad, ref))["rms_error_m"] for a in (true_arm, ident)]
     assert abs(rms[1] - rms[0]) < 0.05 * rms[0], rms
+
+
+def test_centred_torque_is_what_the_second_difference_of_a_held_input_sees():
+    # double integrator under a zero-order-held input: exact samples, independent of the model
+    rng = np.random.default_rng(5)
+    T, u = 1e-3, rng.normal(size=(400, 2))
+    q, v = np.zeros((401, 2)), np.zeros((401, 2))
+    for k in range(400):
+        q[k + 1] = q[k] + T * v[k] + 0.5 * T**2 * u[k]
+        v[k + 1] = v[k] + T * u[k]
+    second = (q[2:] - 2 * q[1:-1] + q[:-2]) / T**2  # at t_1 .. t_399
+    np.testing.assert_allclose(second, centred_torque(u)[1:400], rtol=1e-8, atol=1e-8)

@@ -32,11 +32,15 @@ def test_round_trip(tmp_path, qd):
 def test_extra_columns_are_ignored_and_jitter_is_resampled(tmp_path):
     log = _log()
     t = log.t + 2e-5 * np.sin(np.arange(log.t.size))  # 2 % jitter
-    rows = "\n".join(f"{a},{b:.12g},{c},{d},{e},{f},9" for a, b, c, d, e, f in
-                     zip(["x"] * t.size, t, *log.q.T, *log.tau.T, strict=True))
+    rows = "\n".join(
+        f"{a},{b:.12g},{c},{d},{e},{f},9"
+        for a, b, c, d, e, f in zip(["x"] * t.size, t, *log.q.T, *log.tau.T, strict=True)
+    )
     back = read_log(_csv(tmp_path, "note,t,q1,q2,tau1,tau2,extra\n" + rows))
     np.testing.assert_allclose(back.t[1] - back.t[0], 1e-3, rtol=1e-3)
-    np.testing.assert_allclose(back.q, np.stack([np.sin(back.t + t[0]), np.cos(2 * (back.t + t[0]))], -1), atol=1e-4)
+    np.testing.assert_allclose(
+        back.q, np.stack([np.sin(back.t + t[0]), np.cos(2 * (back.t + t[0]))], -1), atol=1e-4
+    )
 
 
 def _text(log, drop=None, edit=None):
@@ -51,16 +55,30 @@ def _text(log, drop=None, edit=None):
     return "\n".join(lines) + "\n"
 
 
-@pytest.mark.parametrize("make, message", [
-    (lambda log: _text(log, drop="tau2"), "missing column(s) tau2"),
-    (lambda log: _text(log, edit={10: lambda c: [c[0], "nan", *c[2:]]}), "NaN or inf values (rows 12)"),
-    (lambda log: _text(log, edit={5: lambda c: [c[0], "abc", *c[2:]]}), "row 7, column q1: 'abc'"),
-    (lambda log: _text(log, edit={100: lambda c: ["0.05", *c[1:]]}), "not strictly increasing at row 102"),
-    (lambda log: _text(log, edit={100: lambda c: [f"{float(c[0]) + 5e-4:.10g}", *c[1:]]}),
-     "irregular sampling"),
-    (lambda log: _text(_log(n=500)), "too short: 500 samples over 0.499 s"),
-    (lambda log: "", "empty file"),
-])
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda log: _text(log, drop="tau2"), "missing column(s) tau2"),
+        (
+            lambda log: _text(log, edit={10: lambda c: [c[0], "nan", *c[2:]]}),
+            "NaN or inf values (rows 12)",
+        ),
+        (
+            lambda log: _text(log, edit={5: lambda c: [c[0], "abc", *c[2:]]}),
+            "row 7, column q1: 'abc'",
+        ),
+        (
+            lambda log: _text(log, edit={100: lambda c: ["0.05", *c[1:]]}),
+            "not strictly increasing at row 102",
+        ),
+        (
+            lambda log: _text(log, edit={100: lambda c: [f"{float(c[0]) + 5e-4:.10g}", *c[1:]]}),
+            "irregular sampling",
+        ),
+        (lambda log: _text(_log(n=500)), "too short: 500 samples over 0.499 s"),
+        (lambda log: "", "empty file"),
+    ],
+)
 def test_malformed_logs_are_refused_naming_the_problem(tmp_path, make, message):
     with pytest.raises(LogError) as exc:
         read_log(_csv(tmp_path, make(_log())))
