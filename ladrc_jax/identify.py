@@ -316,6 +316,12 @@ def replay_rms(
     cutoff: float = 10.0,
 ) -> float:
     """RMS angle error (rad) of the windowed replay of ``log`` under ``pi``."""
+    _, q, y = replayed(pi, log, f, friction_vel=friction_vel, window=window, cutoff=cutoff)
+    return float(np.sqrt(np.mean((q - y) ** 2)))
+
+
+def replayed(pi, log: Log, f: Filtered, *, friction_vel: float, window: float, cutoff: float):
+    """(sample indices (m,), replayed angles (m, 2), measured angles (m, 2)) of every window."""
     wins = windows(log, f, window, cutoff)
     q = replay_windows(
         jnp.asarray(pi),
@@ -325,7 +331,8 @@ def replay_rms(
         friction_vel=float(friction_vel),
         dt=float(log.dt),
     )
-    return float(np.sqrt(np.mean((np.asarray(q) - wins.y) ** 2)))
+    idx = (wins.start[:, None] + 1 + np.arange(wins.y.shape[1])[None, :]).ravel()
+    return idx, np.asarray(q).reshape(-1, 2), wins.y.reshape(-1, 2)
 
 
 def identified_arm(pi, arm: ArmParams = ArmParams()) -> ArmParams:
@@ -392,17 +399,7 @@ def summary_lines(s: dict) -> list:
 
 
 def _replayed(res: Identification, log: Log, f: Filtered, cutoff: float):
-    wins = windows(log, f, res.window, cutoff)
-    q = replay_windows(
-        jnp.asarray(res.pi),
-        jnp.asarray(wins.q0),
-        jnp.asarray(wins.qd0),
-        jnp.asarray(wins.tau),
-        friction_vel=float(res.friction_vel),
-        dt=float(log.dt),
-    )
-    idx = (wins.start[:, None] + 1 + np.arange(wins.y.shape[1])[None, :]).ravel()
-    return idx, np.asarray(q).reshape(-1, 2), wins.y.reshape(-1, 2)
+    return replayed(res.pi, log, f, friction_vel=res.friction_vel, window=res.window, cutoff=cutoff)
 
 
 def write_residuals(path, res: Identification, log: Log, f: Filtered, cutoff: float = 10.0):

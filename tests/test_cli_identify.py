@@ -47,12 +47,17 @@ def test_identify_writes_a_loadable_arm_and_its_summary(tmp_path, capsys):
     assert list(s["parameters"]) == list(PARAM_NAMES)
     assert s["parameters"]["m11"]["value"] == pytest.approx(float(arm.base[0]))
     assert 1.0 <= s["condition_number"] < 1e3
-    b = np.asarray(
-        lj.input_gains(arm, np.stack([np.zeros(721), np.linspace(-np.pi, np.pi, 721)], -1))
-    )
-    np.testing.assert_allclose(
-        s["b_range"], [[b[:, 0].min(), b[:, 0].max()], [b[:, 1].min(), b[:, 1].max()]], rtol=1e-9
-    )
+    # b = diag M(theta2)^-1 from the written base coefficients, by NumPy matrix inversion
+    m11, m11_c, m12, m22 = np.asarray(arm.base)[:4]
+    c2 = np.cos(np.linspace(-np.pi, np.pi, 721))
+    M = np.stack(
+        [
+            [m11 + m11_c * c2, m12 + 0.5 * m11_c * c2],
+            [m12 + 0.5 * m11_c * c2, np.full_like(c2, m22)],
+        ]
+    ).transpose(2, 0, 1)
+    b = np.diagonal(np.linalg.inv(M), axis1=1, axis2=2)
+    np.testing.assert_allclose(s["b_range"], np.stack([b.min(0), b.max(0)], -1), rtol=1e-9)
     res = np.loadtxt(out / "residuals.csv", delimiter=",", skiprows=1)
     assert res.shape[1] == 7 and np.sqrt(np.mean(res[:, 5:] ** 2)) < 1e-3
     assert (out / "identify.png").stat().st_size > 10_000

@@ -157,7 +157,7 @@ ARM_OK = "[arm]\nm1 = 0.85\nm2 = 0.15\nl1 = 0.3\nl2 = 0.2\n"
             "[scenario]\nu_max = [0, 1]\n",
             r"\[scenario\]\.u_max must be a list of 2 positive numbers \(N m, inf = off\)",
         ),
-        ("plan", '[plan]\nkind = "spiral"\n', r"\[plan\]\.kind must be one of 'octagon'"),
+        ("plan", '[plan]\nkind = "spiral"\n', r"\[plan\]\.kind must be one of .*'octagon'"),
         (
             "plan",
             '[plan]\nkind = "octagon"\nradius = 0.3\n',

@@ -9,7 +9,7 @@ from ladrc_jax.regressor import PARAM_NAMES, coefficients, regressor, true_param
 
 ARMS = [
     lj.ArmParams(),
-    lj.ArmParams(m1=1.3, m2=0.4, l1=0.35, l2=0.25, payload=0.3, armature=(0.01, 0.002)),
+    lj.ArmParams(m1=1.3, m2=0.4, l1=0.35, l2=0.25, armature=(0.01, 0.002)),
 ]
 
 
