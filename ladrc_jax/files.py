@@ -534,15 +534,15 @@ def _octagon(t: Table, arm: ArmParams, dt: float, path: Path):
     return octagon_reference(arm, dt, plan=OctagonPlan(**geo), **clik_options(t))
 
 
-# [plan] kind -> builder(table, arm, dt, path) -> Reference. A builder calls ``table.allow``
-# with its keys (``kind`` included) and reads them with the typed getters, so every error
-# names its key; ``path`` is the plan file (data files named in it resolve from its folder).
 def _fourier(t: Table, arm: ArmParams, dt: float, path: Path):
     from ladrc_jax.excitation import build_fourier
 
     return build_fourier(t, arm, dt, path)
 
 
+# [plan] kind -> builder(table, arm, dt, path) -> Reference. A builder calls ``table.allow``
+# with its keys (``kind`` included) and reads them with the typed getters, so every error
+# names its key; ``path`` is the plan file (data files named in it resolve from its folder).
 PLAN_KINDS: dict[str, PlanBuilder] = {"octagon": _octagon, "fourier": _fourier}
 
 

@@ -1,12 +1,14 @@
-"""Identification of the arm from a log: filtered-derivative least squares, then a
-simulation-error refinement over short replay windows (multiple shooting).
+"""Identification of the arm from a log: filtered-derivative least squares, optionally
+refined on the simulation error over short replay windows (multiple shooting).
 
-1. ``least_squares``: q (and the torque, so both see the same phase) through a zero-phase
-   Butterworth low-pass (``scipy.signal.filtfilt``, order 4, cutoff ``cutoff`` Hz);
-   velocities and accelerations by central differences of the filtered angles; decimated
-   to about 4 samples per cutoff period so the residuals are close to white; weighted least
-   squares on u = Y(q, qd, qdd) pi (one weight per joint, its residual standard deviation).
-   The numerical rank of the column-normalised regressor is checked first.
+1. ``least_squares``: the angles through a zero-phase Butterworth low-pass
+   (``scipy.signal.filtfilt``, order 4, cutoff ``cutoff`` Hz); velocities and accelerations
+   by central differences of the filtered angles; the torque centred on the sample instants
+   (``centred_torque``) and, like every regressor column, through the same low-pass
+   (parallel filtering); decimated to about 4 samples per cutoff period so the residuals are
+   close to white; weighted least squares on u = Y(q, qd, qdd) pi (one weight per joint, its
+   residual standard deviation). The numerical rank of the column-normalised regressor is
+   checked first.
 2. ``refine``: the logged torques are replayed through the model from the filtered state
    at the start of each window of ``window`` s (RK4, torque held over each period, as the
    rollout does), and the angle error over all windows is minimised by
@@ -138,9 +140,8 @@ def least_squares(
             f"too short: {f.q[sl].shape[0]} samples after trimming the filter"
             " transients; need a longer log"
         )
-    Y = _lowpass(np.asarray(regressor(f.q, f.qd, f.qdd, friction_vel)), log.dt, cutoff, order)[
-        sl
-    ]  # (m, 2, p)
+    Y_full = np.asarray(regressor(f.q, f.qd, f.qdd, friction_vel))
+    Y = _lowpass(Y_full, log.dt, cutoff, order)[sl]  # (m, 2, p)
     tau = f.tau[sl]
     check_identifiable(Y.reshape(-1, Y.shape[-1]))
     pi = np.linalg.lstsq(Y.reshape(-1, Y.shape[-1]), tau.ravel(), rcond=None)[0]
@@ -177,6 +178,13 @@ def replay_windows(pi, q0, qd0, tau, *, friction_vel, dt):
     """Replay of each window: ``q0, qd0`` (K, 2) start states, ``tau`` (K, W, 2) held
     torques; returns (K, W, 2) angles at the W samples after each start (rad)."""
     return jax.vmap(_replay_window, (None, None, None, 0, 0, 0))(pi, friction_vel, dt, q0, qd0, tau)
+
+
+def _replay_flat(pi, q0, qd0, tau, friction_vel, dt):
+    return replay_windows(pi, q0, qd0, tau, friction_vel=friction_vel, dt=dt).ravel()
+
+
+_replay_jacobian = jax.jit(jax.jacfwd(_replay_flat), static_argnames=("friction_vel", "dt"))
 
 
 class Windows(NamedTuple):
@@ -227,16 +235,17 @@ def refine(
     y = jnp.asarray(wins.y, dtype).ravel()
     kw = dict(friction_vel=float(friction_vel), dt=float(log.dt))
 
-    @jax.jit
-    def resid(pi):
-        return replay_windows(pi, *args, **kw).ravel() - y
+    def resid(p):
+        return np.asarray(_replay_flat(jnp.asarray(p, dtype), *args, **kw) - y)
 
-    jac = jax.jit(jax.jacfwd(resid))
-    rms0 = float(np.sqrt(np.mean(np.asarray(resid(jnp.asarray(pi0, dtype))) ** 2)))
+    def jac(p):
+        return np.asarray(_replay_jacobian(jnp.asarray(p, dtype), *args, **kw))
+
+    rms0 = float(np.sqrt(np.mean(resid(pi0) ** 2)))
     sol = lsq(
-        lambda p: np.asarray(resid(jnp.asarray(p, dtype))),
+        resid,
         np.asarray(pi0, float),
-        jac=lambda p: np.asarray(jac(jnp.asarray(p, dtype))),
+        jac=jac,
         method="lm",
         x_scale="jac",
         max_nfev=max_nfev,
