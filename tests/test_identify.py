@@ -50,7 +50,7 @@ def test_least_squares_recovers_base_within_2_and_friction_within_10_percent(log
     assert np.all(err[6:10] < 0.10), err[6:10]
     assert np.all(np.abs(ls.pi[10:] - PI[10:]) < 0.005)  # offsets within 5 mN m
     # the standard errors are of the size of the actual errors, not orders smaller
-    assert np.median(np.abs(ls.pi - PI) / ls.se) < 10
+    assert np.median(np.abs(ls.pi - PI) / ls.se) < 3
 
 
 def test_short_windows_replay_near_noise_while_open_loop_replay_drifts(log):
