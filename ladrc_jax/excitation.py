@@ -51,7 +51,7 @@ class Limits(NamedTuple):
     qdd_max: tuple = (20.0, 20.0)  # rad/s^2
 
 
-def _rest_start(a, b):
+def rest_start(a, b):
     """Set harmonic 1 so that sum_l a_l = 0 (qd(0) = 0) and sum_l l b_l = 0 (qdd(0) = 0)."""
     l = jnp.arange(1, a.shape[-1] + 1)
     a = a.at[:, 0].set(-jnp.sum(a[:, 1:], axis=-1))
@@ -126,7 +126,7 @@ def normalized_condition(Y) -> jax.Array:
 
 def _excitation_cost(x, period, L, limits, samples, friction_vel, weight):
     q0, a, b = x[:2], x[2 : 2 + 2 * L].reshape(2, L), x[2 + 2 * L :].reshape(2, L)
-    a, b = _rest_start(a, b)
+    a, b = rest_start(a, b)
     t = jnp.linspace(0.0, period, samples, endpoint=False)
     q, qd, qdd = fourier_samples(period, q0, a, b, t)
     Y = regressor(q, qd, qdd, friction_vel).reshape(-1, 12)
@@ -212,7 +212,7 @@ def optimize_excitation(
 
 
 def _plan_of(x, L, period, cycles) -> FourierPlan:
-    a, b = _rest_start(
+    a, b = rest_start(
         jnp.asarray(x[2 : 2 + 2 * L]).reshape(2, L), jnp.asarray(x[2 + 2 * L :]).reshape(2, L)
     )
     return FourierPlan(
@@ -271,7 +271,7 @@ def build_fourier(t, arm: ArmParams, dt: float, path) -> Reference:
 
     Keys: period (s), cycles, q0 (2,) rad, a and b (2, L) rad/s; the series starts every
     period at q0 with zero velocity and acceleration, so harmonic 1 of a and b is set from
-    the others when the file is read (``_rest_start``).
+    the others when the file is read (``rest_start``).
     """
     t.allow(["kind", "period", "cycles", "q0", "a", "b"])
     a = t.numbers("a", "rad/s", (2, -1))
@@ -280,7 +280,7 @@ def build_fourier(t, arm: ArmParams, dt: float, path) -> Reference:
         raise ValueError(
             f"a, b: shapes {a.shape}, {b.shape} are not allowed; expected equal (2, L) with L >= 2"
         )
-    a, b = (np.asarray(v) for v in _rest_start(jnp.asarray(a), jnp.asarray(b)))
+    a, b = (np.asarray(v) for v in rest_start(jnp.asarray(a), jnp.asarray(b)))
     plan = FourierPlan(
         t.number("period", "s", lo=0.0, lo_open=True),
         t.integer("cycles", "periods", lo=1),

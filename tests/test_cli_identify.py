@@ -8,7 +8,7 @@ import pytest
 
 import ladrc_jax as lj
 from ladrc_jax.cli import main
-from ladrc_jax.excitation import _rest_start, fourier_samples
+from ladrc_jax.excitation import fourier_samples, rest_start
 from ladrc_jax.files import load_arm, load_plan
 from ladrc_jax.logs import Log, write_log
 from ladrc_jax.regressor import PARAM_NAMES, regressor, true_parameters
@@ -20,7 +20,7 @@ def _exact_log(q2_moves=True, seconds=6.0):
     """Torques from the regressor along a smooth trajectory (no noise); row k holds the
     torque at t_k + T/2, the middle of the period it is held over."""
     rng = np.random.default_rng(0)
-    a, b = _rest_start(
+    a, b = rest_start(
         jnp.asarray(rng.normal(0, 0.5, (2, 4))), jnp.asarray(rng.normal(0, 0.5, (2, 4)))
     )
     t = jnp.arange(0.0, seconds, 1e-3)
@@ -91,24 +91,9 @@ def test_bad_logs_exit_2(tmp_path, capsys, text, message):
 
 def test_excite_writes_a_plan_that_loads(tmp_path, capsys):
     out = tmp_path / "plan.toml"
-    assert (
-        main(
-            [
-                "excite",
-                "--out",
-                str(out),
-                "--harmonics",
-                "3",
-                "--cycles",
-                "2",
-                "--period",
-                "4",
-                "--restarts",
-                "1",
-            ]
-        )
-        == 0
-    )
+    # period and harmonics as in test_excitation.py: the compiled cost is shared
+    argv = "excite --harmonics 4 --cycles 2 --period 4 --restarts 1 --out".split()
+    assert main([*argv, str(out)]) == 0
     ref = load_plan(out, lj.ArmParams(), 1e-3)
     assert ref.t.shape == (8001,)
     assert np.all(np.abs(np.asarray(ref.qd)) <= 3.0) and np.all(np.abs(ref.q) <= 2.6)

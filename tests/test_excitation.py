@@ -11,7 +11,7 @@ from ladrc_jax.files import FileFormatError, load_plan, save_plan
 RNG = np.random.default_rng(4)
 A, B = (
     np.asarray(v)
-    for v in ex._rest_start(
+    for v in ex.rest_start(
         jnp.asarray(RNG.normal(0, 0.3, (2, 4))), jnp.asarray(RNG.normal(0, 0.3, (2, 4)))
     )
 )

@@ -6,7 +6,7 @@ import pytest
 
 import ladrc_jax as lj
 from ladrc_jax import scenarios as sc
-from ladrc_jax.excitation import FourierPlan, _rest_start, fourier_reference
+from ladrc_jax.excitation import FourierPlan, fourier_reference, rest_start
 from ladrc_jax.identify import (
     centred_torque,
     identified_arm,
@@ -32,7 +32,7 @@ def log():
         np.array([[-1.44, 0.12, 0.1, 0.61, 0.62], [-0.57, 0.41, 0.11, -0.24, 0.28]]),
         np.array([[-0.14, 0.59, -0.17, 0.37, -0.41], [1.0, -0.57, -0.86, 0.64, 0.03]]),
     )
-    a, b = _rest_start(jnp.asarray(plan.a), jnp.asarray(plan.b))
+    a, b = rest_start(jnp.asarray(plan.a), jnp.asarray(plan.b))
     plan = plan._replace(a=np.asarray(a), b=np.asarray(b))
     ref = fourier_reference(plan, dt=1e-3)
     _, pid = lj.paper_gains()
