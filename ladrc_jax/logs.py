@@ -115,7 +115,7 @@ def _uniform(path, cols: dict) -> Log:
             f"{path}: time is not strictly increasing at row {k + 2}"
             f" (t = {t[k]:g} s after {t[k - 1]:g} s)"
         )
-    dt = float(np.median(steps))
+    dt = float(f"{np.median(steps):.9g}")  # the logged period, without the round-off of t
     off = np.flatnonzero(np.abs(steps - dt) > JITTER * dt)
     if off.size:
         k = off[0] + 1
