@@ -50,6 +50,9 @@ def test_report_has_the_required_fields(full_run):
         assert r["design"]["paper"]["margins"][j]["phase_margin_deg"] < 40.0
     assert set(r["design"]["final"]["paper_scenarios"]) == {"nominal", "payload",
                                                             "corner_steps", "edge_steps"}
+    # the arm's range of b(theta2): the default arm's joint-1 gain is 20 at theta2 = 90 deg
+    (lo1, hi1), (lo2, hi2) = r["design"]["final"]["b_range"]
+    assert lo1 < 20.0 < hi1 and lo2 < 55.0 < hi2
     assert "mm" in r["headline"] and "PM" in r["headline"]
     h = r["heldout"]
     assert h["scenarios"] == ["payload@0.3", "payload@1.0", "corner_steps@other",
