@@ -103,15 +103,52 @@ def test_identified_arm_is_the_plant_of_the_rollout():
     )
 
 
-def test_identified_arm_predicts_true_arm_tracking_within_5_percent(log):
+def test_gains_tuned_on_the_identified_arm_track_the_true_arm_within_5_percent(log):
+    # a short gradient tune (3 iterations, 1.1 s path) on the identified arm, then the tuned
+    # gains on a held-out circle (neither the excitation nor the tuning octagon)
+    from tuning import ObjectiveConfig, fit, make_objective
+
     ls, _ = least_squares(log)
-    true_arm = identified_arm(PI, lj.ArmParams())  # ROD with FRICTION, one compiled rollout
     ident = identified_arm(ls.pi, lj.ArmParams())
-    plan = lj.OctagonPlan(approach_time=0.5, segment_time=0.5, hold_time=0.0)
-    ref = lj.octagon_reference(true_arm, plan=plan)
+    true_arm = identified_arm(PI, lj.ArmParams())  # ROD with FRICTION, one compiled rollout
+    plan = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
+    obj = make_objective(ident, ("nominal",), plan=plan, config=ObjectiveConfig(integrator="euler"))
     lad, _ = lj.paper_gains()
-    rms = [lj.tracking_metrics(lj.simulate(a, lad, ref))["rms_error_m"] for a in (true_arm, ident)]
-    assert abs(rms[1] - rms[0]) < 0.05 * rms[0], rms
+    h = fit(obj, lad, steps=3, mode="forward")
+    assert h.final_objective < 0.9 * h.objective[0]
+    tuned = h.final_gains
+    moved = [
+        np.abs(np.log(np.asarray(getattr(tuned, k)) / getattr(lad, k))) for k in "wc wo b0".split()
+    ]
+    assert np.max(moved) > 0.05  # the gains left Table 1 (by more than 5 %)
+    circle = lj.CirclePlan(period=1.5, approach_time=0.5, hold_time=0.0)
+    ref = lj.circle_reference(true_arm, 1e-3, circle)
+    default = identified_arm(true_parameters(lj.ArmParams()), lj.ArmParams())  # frictionless
+    arms = (true_arm, ident, default)
+    rms = [lj.tracking_metrics(lj.simulate(a, tuned, ref))["rms_error_m"] for a in arms]
+    assert abs(rms[1] / rms[0] - 1) <= 0.05, rms
+    # and it says something about the arm: the default (Table 2) arm in place of the
+    # identified one predicts the true arm's tracking at least 5 times worse
+    assert abs(rms[1] / rms[0] - 1) < 0.2 * abs(rms[2] / rms[0] - 1), rms
+
+
+@pytest.mark.slow  # ~2-3 min; the test above covers the same chain by library calls
+def test_identify_and_tune_cli_gains_track_the_true_arm_within_5_percent(log, tmp_path):
+    # the files' path: log.csv -> ladrc-jax identify -> tune --arm DIR/arm.toml -> gains.toml
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_identify.py"
+    spec = importlib.util.spec_from_file_location("ladrc_benchmark_identify", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    tiny = "--approach-time 0.3 --segment-time 0.1 --scenarios nominal --integrator euler"
+    chk = bench.tune_on_identified(
+        log, identified_arm(PI, lj.ArmParams()), tmp_path, 3, tiny.split()
+    )
+    assert chk.objective[1] < chk.objective[0]
+    assert chk.moved() > 0.05
+    assert abs(chk.ratio("tuned") - 1) <= 0.05, chk
 
 
 def test_centred_torque_is_what_the_second_difference_of_a_held_input_sees():
