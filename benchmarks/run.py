@@ -53,6 +53,10 @@ def best_time(fn, *args, repeat: int = 5, min_total: float = 0.5, max_repeat: in
     return first, min(times), statistics.median(times)
 
 
+# control period; the references below are traced inside jit, so the rollouts are told it
+DT = 1e-3
+
+
 def reference(n_steps: int):
     """An octagon reference of exactly ``n_steps`` samples at 1 ms (all legs scaled)."""
     import ladrc_jax as lj
@@ -63,7 +67,7 @@ def reference(n_steps: int):
         total = (n_steps - 1) * 1e-3
         leg = total / 9.5
         plan = lj.OctagonPlan(approach_time=leg, segment_time=leg, hold_time=total - 9 * leg)
-    ref = lj.octagon_reference(lj.ArmParams(), dt=1e-3, plan=plan)
+    ref = lj.octagon_reference(lj.ArmParams(), dt=DT, plan=plan)
     assert ref.t.shape[0] == n_steps, (ref.t.shape, n_steps)
     return ref
 
@@ -97,7 +101,7 @@ def loss_of_theta(checkpoint: bool):
 
     def loss(theta, ref):
         g = lad._replace(wc=theta[0], wo=theta[1], b0=theta[2])
-        return rollout_loss(arm, g, ref, scen, checkpoint=checkpoint)
+        return rollout_loss(arm, g, ref, scen, dt=DT, checkpoint=checkpoint)
 
     return loss
 
@@ -112,7 +116,7 @@ def simulate_of_theta():
 
     def run(theta, ref):
         return lj.simulate(arm, lad._replace(wc=theta[0], wo=theta[1], b0=theta[2]), ref,
-                           scen).q
+                           scen, dt=DT).q
 
     return run
 
@@ -196,8 +200,8 @@ def _single(quick, dtype):
     scen = lj.scenario("nominal")
     ref = reference(9501)
     n = ref.t.shape[0]
-    sim = jax.jit(lambda g, r: lj.simulate(arm, g, r, scen))
-    loss = jax.jit(lambda g, r: rollout_loss(arm, g, r, scen))
+    sim = jax.jit(lambda g, r: lj.simulate(arm, g, r, scen, dt=DT))
+    loss = jax.jit(lambda g, r: rollout_loss(arm, g, r, scen, dt=DT))
     out = {"dtype": dtype, "n_steps": n}
     for name, fn in (("simulate", sim), ("rollout_loss", loss)):
         first, best, med = best_time(fn, lad, ref, repeat=10 if quick else 30)
@@ -205,7 +209,7 @@ def _single(quick, dtype):
                      "steps_per_s": n / best, "s_per_step": best / n}
         print(f"  {name} {dtype}: {best * 1e3:.3f} ms, {n / best / 1e6:.2f} M steps/s")
     # floating-point work of one closed-loop step (XLA cost analysis of the step alone)
-    init, step = lj.closed_loop(lj.as_arrays(arm), lad, scen, dt=1e-3)
+    init, step = lj.closed_loop(lj.as_arrays(arm), lad, scen, dt=DT)
     xs = lj.step_inputs(ref, scen)
     params, plant, ctrl = init(ref.q[0], xs.noise[0])
     inp = jax.tree_util.tree_map(lambda a: a[1], xs)
@@ -240,7 +244,7 @@ def _vmap(quick, dtype, sizes):
     ref = reference(9501)
     n = ref.t.shape[0]
     out = {"dtype": dtype, "n_steps": n}
-    one = lambda g, r: rollout_loss(arm, g, r, scen)  # noqa: E731
+    one = lambda g, r: rollout_loss(arm, g, r, scen, dt=DT)  # noqa: E731
     for N in sizes:
         g = gain_batch(N)
         fn = jax.jit(jax.vmap(one, (0, None)))
@@ -262,7 +266,7 @@ def _vmap(quick, dtype, sizes):
                   f" {N * n / best / 1e6:.2f} M lane-steps/s")
     N = sizes[0]
     g = gain_batch(N)
-    fn = jax.jit(jax.vmap(lambda g, r: lj.tracking_loss(lj.simulate(arm, g, r, scen)),
+    fn = jax.jit(jax.vmap(lambda g, r: lj.tracking_loss(lj.simulate(arm, g, r, scen, dt=DT)),
                           (0, None)))
     first, best, med = best_time(fn, g, ref, repeat=3, min_total=0)
     out[f"simulate_tracking_loss_N{N}"] = {"best_s": best, "median_s": med,
@@ -388,7 +392,7 @@ def sec_sweep(quick):
     shard = NamedSharding(mesh, PartitionSpec("points"))
     arm, scen = lj.ArmParams(), lj.scenario("nominal")
     g = jax.device_put(gain_batch(N), shard)
-    fn = jax.jit(jax.vmap(lambda g, r: rollout_loss(arm, g, r, scen), (0, None)),
+    fn = jax.jit(jax.vmap(lambda g, r: rollout_loss(arm, g, r, scen, dt=DT), (0, None)),
                  out_shardings=shard)
     _, best, _ = best_time(fn, g, ref, repeat=3, min_total=0)
     out["sharded_rollout_loss"] = {"best_s": best, "lane_steps_per_s": N * n / best}
@@ -404,7 +408,7 @@ def sec_sweep(quick):
     parts = [jax.device_put(jax.tree_util.tree_map(lambda a, i=i: a[i * N // k:(i + 1) * N // k],
                                                    whole), d) for i, d in enumerate(devs)]
     refs = [jax.device_put(ref, d) for d in devs]
-    plain = jax.jit(jax.vmap(lambda g, r: rollout_loss(arm, g, r, scen), (0, None)))
+    plain = jax.jit(jax.vmap(lambda g, r: rollout_loss(arm, g, r, scen, dt=DT), (0, None)))
     with ThreadPoolExecutor(k) as pool:
         def run_all():
             return list(pool.map(lambda pr: jax.block_until_ready(plain(*pr)),

@@ -36,19 +36,24 @@ from ladrc_jax.planner import OctagonPlan, Reference, octagon_reference, quintic
 
 __version__ = "0.1.0"
 from ladrc_jax.controllers import Controller, LADRCState, PIDState, ladrc, ladrc_law, pid
-from ladrc_jax.metrics import METRIC_KEYS, metric_arrays, tracking_loss, tracking_metrics
-from ladrc_jax.observer import ESO_METHODS, continuous_eso, discrete_eso, leso_gains
-from ladrc_jax.rollout import (
+from ladrc_jax.loop import (
                                 INTEGRATORS,
+                                PLANT_OF_INTEGRATOR,
+                                LoopCarry,
+                                LoopOptions,
                                 PlantState,
+                                Reducer,
                                 StepInput,
-                                Trajectory,
+                                StepRecord,
                                 closed_loop,
                                 plant_arm,
-                                rollout_loss,
-                                simulate,
+                                reference_dt,
+                                run_loop,
                                 step_inputs,
 )
+from ladrc_jax.metrics import METRIC_KEYS, metric_arrays, tracking_loss, tracking_metrics
+from ladrc_jax.observer import ESO_METHODS, continuous_eso, discrete_eso, leso_gains
+from ladrc_jax.rollout import Trajectory, loss_reducer, rollout_loss, simulate, trajectory_reducer
 from ladrc_jax.scenarios import (
                                 SCENARIOS,
                                 Scenario,

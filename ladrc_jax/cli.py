@@ -66,8 +66,8 @@ def nonzero_float(text: str) -> float:
 
 
 def _sim_options(p: argparse.ArgumentParser) -> None:
+    from ladrc_jax.loop import INTEGRATORS
     from ladrc_jax.observer import ESO_METHODS
-    from ladrc_jax.rollout import INTEGRATORS
 
     p.add_argument("--dt", type=positive_float, default=1e-3, help="control period (s)")
     p.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="plant integrator")

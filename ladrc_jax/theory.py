@@ -43,7 +43,7 @@ hold). ``routh_hurwitz`` with ``observer_polynomial`` / ``controller_polynomial`
 polynomials of (22) and (23).
 
 **The nonlinear discrete loop**: ``loop_jacobian`` is the Jacobian of one closed-loop step
-(plant + observer + controller of ``ladrc_jax.rollout.closed_loop``) with respect to its
+(plant + observer + controller of ``ladrc_jax.loop.closed_loop``) with respect to its
 flattened state, at an operating point on the reference; ``loop_spectral_radius`` takes its
 spectral radius at a set of reference samples (frozen-time local stability).
 """
@@ -444,7 +444,7 @@ def operating_point(arm, gains: LADRCGains, ref, k, scenario):
     """
     from ladrc_jax import scenarios as sc
     from ladrc_jax.controllers import LADRCState
-    from ladrc_jax.rollout import PlantState, StepInput, plant_arm
+    from ladrc_jax.loop import PlantState, StepInput, plant_arm
 
     true_arm = plant_arm(arm, scenario)
     q, qd, qdd, t = ref.q[k], ref.qd[k], ref.qdd[k], ref.t[k]
@@ -459,20 +459,20 @@ def loop_jacobian(arm, gains: LADRCGains, ref, k, scenario=None, *, dt, integrat
                   substeps=1, eso="zoh"):
     """Jacobian of one closed-loop step at the reference sample k, shape (n_x, n_x).
 
-    The state is (plant, controller) of ``ladrc_jax.rollout.closed_loop`` flattened with
+    The state is (plant, controller) of ``ladrc_jax.loop.closed_loop`` flattened with
     ``jax.flatten_util.ravel_pytree``: (q, qd, z (2, 3), u_prev) = 12 entries, linearised at
     ``operating_point`` with forward-mode ``jax.jacfwd``. ``k`` may be traced (vmappable).
     """
     from ladrc_jax import scenarios as sc
+    from ladrc_jax.loop import LoopOptions, closed_loop
     from ladrc_jax.params import as_arrays
-    from ladrc_jax.rollout import closed_loop
 
     if not isinstance(gains, LADRCGains):
         raise TypeError(f"gains must be LADRCGains, got {type(gains).__name__}")
     scenario = sc.scenario("nominal") if scenario is None else scenario
     arm, gains = as_arrays(arm), as_arrays(gains)
-    init, step = closed_loop(arm, gains, scenario, dt=dt, integrator=integrator,
-                             substeps=substeps, eso=eso)
+    init, step = closed_loop(arm, gains, scenario, dt=dt,
+                             options=LoopOptions(integrator, substeps, eso))
     plant, ctrl, inp = operating_point(arm, gains, ref, k, scenario)
     params, _, _ = init(plant.q, inp.noise)
     x0, unravel = ravel_pytree((plant, ctrl))

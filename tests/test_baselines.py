@@ -69,7 +69,7 @@ def test_unstable_candidates_are_discarded_before_any_rollout():
 def test_gradient_beats_random_search_at_equal_budget_on_the_rollout_objective():
     plan = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
     obj = make_objective(scenarios=("nominal@0.5",), plan=plan,
-                         config=ObjectiveConfig(integrator="euler"))
+                         config=ObjectiveConfig(loop=lj.LoopOptions(integrator="euler")))
     p, lim = parameterization(LAD), stability_limit(obj)
     h = fit(obj, LAD, steps=6, param=p, limit=lim, mode="forward", rollouts_per_grad=8.0)
     budget = float(h.rollouts[-1])  # 7 gradient evaluations = 56 rollouts

@@ -18,7 +18,8 @@ LAD, PID = lj.paper_gains("simulation")
 @pytest.fixture(scope="module")
 def setup():
     obj = make_objective(lj.ArmParams(), ("nominal@1.5", "corner_steps"), plan=PLAN,
-                         config=ObjectiveConfig(integrator="euler"), constraints=Constraints())
+                         config=ObjectiveConfig(loop=lj.LoopOptions(integrator="euler")),
+                         constraints=Constraints())
     param = parameterization(LAD)
     start = restore(param, obj.constraint, LAD)
     return obj, param, start
@@ -80,7 +81,7 @@ def test_restored_start_is_feasible_with_a_finite_barrier(setup):
 
 def test_barrier_vanishes_deep_inside():
     obj = make_objective(lj.ArmParams(), ("nominal",), plan=PLAN,
-                         config=ObjectiveConfig(integrator="euler"),
+                         config=ObjectiveConfig(loop=lj.LoopOptions(integrator="euler")),
                          constraints=Constraints(min_phase_margin_deg=5.0, max_ms=20.0))
     g = restore(parameterization(LAD), obj.constraint, LAD)
     assert g is LAD  # Table 1 already meets these
@@ -99,7 +100,7 @@ def test_every_accepted_iterate_is_feasible(setup):
 
 def test_impossible_constraints_name_the_constraint_and_the_best_value():
     obj = make_objective(lj.ArmParams(), ("nominal",), plan=PLAN,
-                         config=ObjectiveConfig(integrator="euler"),
+                         config=ObjectiveConfig(loop=lj.LoopOptions(integrator="euler")),
                          constraints=Constraints(min_phase_margin_deg=89.0))
     with pytest.raises(ConstraintError, match=r"min_phase_margin_deg=89.0 .*best value"):
         restore(parameterization(LAD), obj.constraint, LAD, steps=30)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import ladrc_jax as lj
-from ladrc_jax.rollout import PlantState, integrate
+from ladrc_jax.loop import PlantState, integrate
 
 ARMS = [lj.ArmParams(), lj.ArmParams(payload=1.5), lj.ArmParams(armature=(0.0, 0.0)),
         lj.ArmParams(m1=1.3, m2=0.4, l1=0.35, l2=0.25, payload=0.3, armature=(0.01, 0.002))]

@@ -27,7 +27,7 @@ LAD, PID = lj.paper_gains("simulation")
 @pytest.fixture(scope="module")
 def problem():
     obj = make_objective(scenarios=("nominal@0.5",), plan=PLAN,
-                         config=ObjectiveConfig(integrator="euler"))
+                         config=ObjectiveConfig(loop=lj.LoopOptions(integrator="euler")))
     p = parameterization(LAD)
     return obj, p, stability_limit(obj)
 

@@ -20,7 +20,7 @@ from tuning.objective import (
 )
 
 PLAN = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
-CFG = ObjectiveConfig(integrator="euler")
+CFG = ObjectiveConfig(loop=lj.LoopOptions(integrator="euler"))
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +74,7 @@ def test_smooth_max_lies_between_mean_and_max(setup):
     for tau in (0.1, 10.0, 1e4):
         worst = make_objective(obj.arm, ("nominal@0.5", "corner_steps"), plan=PLAN,
                                reference=obj.reference,
-                               config=ObjectiveConfig(integrator="euler", reduce="max",
+                               config=ObjectiveConfig(loop=CFG.loop, reduce="max",
                                                       temperature=tau))
         v = float(worst.reduce(jnp.asarray(js)))
         assert js.mean() - 1e-9 <= v <= js.max() + 1e-9

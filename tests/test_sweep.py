@@ -54,7 +54,7 @@ def test_apply_point_tied_per_joint_and_ratios():
                                         "b0_ratio2": jnp.asarray(2.0)})
     assert np.asarray(g.wc).tolist() == [7.0, 30.0]
     np.testing.assert_allclose(g.wo, [28.0, 120.0])
-    b = th.true_input_gains(lj.rollout.plant_arm(arm, s2), (np.pi / 2,))[0]
+    b = th.true_input_gains(lj.plant_arm(arm, s2), (np.pi / 2,))[0]
     np.testing.assert_allclose(g.b0, [20.0, 2 * float(b[1])])
     assert float(s2.payload) == 0.5
 

@@ -8,7 +8,7 @@ import pytest
 import ladrc_jax as lj
 from ladrc_jax import theory as th
 from ladrc_jax.controllers import ladrc
-from ladrc_jax.rollout import PlantState, integrate
+from ladrc_jax.loop import PlantState, integrate
 
 BARE = lj.ArmParams(armature=(0.0, 0.0))
 SHORT = lj.OctagonPlan(approach_time=0.3, segment_time=0.3, hold_time=0.0)

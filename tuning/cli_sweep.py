@@ -46,8 +46,8 @@ LOST_ERROR_M = 0.05
 def register(subparsers) -> None:
     """Add the `sweep` parser to the ladrc-jax command line."""
     from ladrc_jax.cli import positive_float
+    from ladrc_jax.loop import INTEGRATORS
     from ladrc_jax.observer import ESO_METHODS
-    from ladrc_jax.rollout import INTEGRATORS
     from ladrc_jax.scenarios import SCENARIOS
 
     p = subparsers.add_parser(

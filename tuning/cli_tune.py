@@ -38,8 +38,8 @@ def _int_type(lo: int):
 def register(subparsers) -> None:
     """Add the `tune` parser to the ladrc-jax command line."""
     from ladrc_jax.cli import nonneg_float, positive_float
+    from ladrc_jax.loop import INTEGRATORS
     from ladrc_jax.observer import ESO_METHODS
-    from ladrc_jax.rollout import INTEGRATORS
     from tuning.objective import DEFAULT_SCENARIOS, TUNING_PLAN
 
     p = subparsers.add_parser(
@@ -169,7 +169,7 @@ def run(args) -> int:
         arm = arm._replace(armature=tuple(args.armature))
     plan = TUNING_PLAN._replace(approach_time=args.approach_time,
                                 segment_time=args.segment_time)
-    config = ObjectiveConfig(integrator=args.integrator, eso=args.eso,
+    config = ObjectiveConfig(loop=lj.LoopOptions(integrator=args.integrator, eso=args.eso),
                              reduce="max" if args.robust else "mean")
     constraints = None if args.no_constraints else Constraints(
         min_phase_margin_deg=args.min_phase_margin or None, max_ms=args.max_ms,
@@ -253,8 +253,7 @@ def run(args) -> int:
 
     initial_side = _side(objective, param, start)
     final_side = _side(objective, param, final)
-    sim = dict(dt=objective.config.dt, eso=objective.config.eso,
-               integrator=objective.config.integrator)
+    sim = dict(dt=objective.dt, options=objective.options)
     design = {"paper": rp.design_summary(arm, init, **sim),
               "final": rp.design_summary(arm, final, **sim)}
     h0, h1 = heldout.breakdown(start)["objective"], heldout.breakdown(final)["objective"]
@@ -272,8 +271,7 @@ def run(args) -> int:
             named["tuned PID"] = lj.PIDGains(**{k: np.asarray(v) for k, v in
                                                 pid_run["final"]["gains"].items()})
         rfront = robustness_front(arm, args.front_designs, seed=args.seed, named=named,
-                                  dt=objective.config.dt, integrator=objective.config.integrator,
-                                  eso=objective.config.eso)
+                                  dt=objective.dt, options=objective.options)
 
     figures = {"objective.png": rp.objective_figure(hist, base, f"{args.controller}: objective"),
                "gains.png": rp.gains_figure(hist, f"{args.controller}: gains"),
@@ -342,7 +340,7 @@ def run(args) -> int:
         "headline": _headline(design),
         "pid": pid_run,
         "config": {"scenarios": list(objective.names), "weights": objective.weights._asdict(),
-                   "objective": dataclasses.asdict(objective.config),
+                   "objective": dict(dataclasses.asdict(objective.config), dt=objective.dt),
                    "plan": objective.plan._asdict(), "n_steps": objective.n_steps,
                    "arm": {k: np.asarray(v, float).tolist() for k, v in arm._asdict().items()},
                    "lr": args.lr, "seed": args.seed, "resumed": bool(args.resume),
@@ -397,10 +395,9 @@ def _compare_pid(args, objective, setup, feasible_start, pid_gains) -> dict:
     hist = fit(objective, start, default_optimizer(args.lr), args.iterations, param=param,
                mode=args.mode, limit=limit, on_unstable="refuse")
     final = hist.final_gains
-    c = objective.config
     return {"final": _side(objective, param, final),
-            "design": design_summary(objective.arm, final, dt=c.dt, eso=c.eso,
-                                     integrator=c.integrator),
+            "design": design_summary(objective.arm, final, dt=objective.dt,
+                                     options=objective.options),
             "constraints": None if not hasattr(limit, "constraints")
             else _constraint_side(limit, final),
             "iterations": hist.iterations, "rollouts": float(hist.rollouts[-1])}

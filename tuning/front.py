@@ -54,14 +54,13 @@ class Front(NamedTuple):
     beats_reference: np.ndarray
 
 
-def _tracking(arm, gains_batch, integrator, eso, dt, chunk):
+def _tracking(arm, gains_batch, options, dt, chunk):
     ref = lj.octagon_reference(arm, dt=dt)
     scens = lj.stack_scenarios([lj.scenario(n) for n in SCENARIOS])
 
     def one(g):
         def per(s):
-            return lj.rollout_loss(arm, g, ref, s, dt=dt, integrator=integrator, eso=eso,
-                                   checkpoint=False)
+            return lj.rollout_loss(arm, g, ref, s, dt=dt, options=options, checkpoint=False)
         return jax.vmap(per)(scens)
 
     fn = jax.jit(lambda gb: jax.lax.map(one, gb, batch_size=chunk))
@@ -92,7 +91,7 @@ def nondominated(track, inv_ms) -> np.ndarray:
 
 def robustness_front(arm=None, n: int = 256, *, seed: int = 0, reference=None,
                      spread: float = 3.0, named: dict | None = None, dt: float = 1e-3,
-                     integrator: str = "rk4", eso: str = "zoh", chunk: int = 64) -> Front:
+                     options=None, chunk: int = 64) -> Front:
     """Score ``n`` random LADRC designs around ``reference`` and the ``named`` designs.
 
     Parameters
@@ -103,12 +102,14 @@ def robustness_front(arm=None, n: int = 256, *, seed: int = 0, reference=None,
     reference : LADRCGains the box is centred on and that ``beats_reference`` compares with
         (default: Table 1).
     named : {name: gains} scored too (LADRC or PID), e.g. Table 1, tuned LADRC, tuned PID.
+    dt : control period (s).  options : ``ladrc_jax.LoopOptions`` (default: RK4, ZOH).
     """
     arm = lj.ArmParams() if arm is None else arm
     lad, _ = lj.paper_gains("simulation")
     reference = lad if reference is None else lj.as_arrays(reference)
     named = dict(named or {})
-    plant = {"rk4": "exact", "euler": "euler", "semi_implicit": "semi_implicit"}[integrator]
+    options = lj.LoopOptions() if options is None else options
+    eso, plant = options.eso, options.plant
     key = jax.random.PRNGKey(seed)
     u = np.asarray(jax.random.uniform(key, (n, 3, 2)), float)
     nat = np.stack([np.asarray(reference.wc, float), np.asarray(reference.wo, float),
@@ -131,7 +132,7 @@ def robustness_front(arm=None, n: int = 256, *, seed: int = 0, reference=None,
 
     batch = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), cloud,
                                    stack([reference] + [named[k] for k in lad_named]))
-    rms_l = _tracking(arm, batch, integrator, eso, dt, chunk)
+    rms_l = _tracking(arm, batch, options, dt, chunk)
     inv_l, pm_l = _robustness(arm, batch, dt, eso, plant)
     ref_rms, ref_inv = rms_l[n], inv_l[n]
     keep = np.r_[np.arange(n), np.arange(n + 1, len(inv_l))]
@@ -139,7 +140,7 @@ def robustness_front(arm=None, n: int = 256, *, seed: int = 0, reference=None,
     names = [""] * n + lad_named
     if pid_named:
         pb = stack([named[k] for k in pid_named])
-        rms.append(_tracking(arm, pb, integrator, eso, dt, chunk))
+        rms.append(_tracking(arm, pb, options, dt, chunk))
         i1, p1 = _robustness(arm, pb, dt, eso, plant)
         invs.append(i1)
         pms.append(p1)

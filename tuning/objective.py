@@ -109,8 +109,8 @@ class ObjectiveConfig:
     sat_onset : fraction rho of u_max where the saturation penalty starts, in [0, 1).
     reduce : "mean" or "max" (smooth worst case) over the scenario set.
     temperature : tau of the smooth max (units of J), > 0.
-    dt : control period (s).  integrator, eso : as in ``ladrc_jax.simulate``.
-    diverge_threshold : joint error (rad) beyond which a rollout counts as diverged.
+    loop : ``ladrc_jax.LoopOptions`` of the rollouts (integrator, substeps, observer,
+        divergence threshold); the control period is the reference's.
     """
 
     e0: float = 1e-4
@@ -119,26 +119,18 @@ class ObjectiveConfig:
     sat_onset: float = 0.8
     reduce: str = "mean"
     temperature: float = 1.0
-    dt: float = 1e-3
-    integrator: str = "rk4"
-    eso: str = "zoh"
-    diverge_threshold: float = float(np.pi)
+    loop: lj.LoopOptions = lj.LoopOptions()
 
     def __post_init__(self):
         for name in ("e0", "u0", "du0", "temperature"):
             check_range(f"ObjectiveConfig.{name}", getattr(self, name), 0.0)
         check_range("ObjectiveConfig.sat_onset", self.sat_onset, 0.0, 0.999, lo_open=False)
-        check_range("ObjectiveConfig.diverge_threshold", self.diverge_threshold, 0.0)
-        check_range("ObjectiveConfig.dt", self.dt, 0.0, 0.05)
         if self.reduce not in REDUCTIONS:
             raise ValueError(f"ObjectiveConfig.reduce={self.reduce!r} is not allowed; choose one"
                              f" of {REDUCTIONS}")
-        if self.integrator not in lj.INTEGRATORS:
-            raise ValueError(f"ObjectiveConfig.integrator={self.integrator!r} is not allowed;"
-                             f" choose one of {lj.INTEGRATORS}")
-        if self.eso not in lj.ESO_METHODS:
-            raise ValueError(f"ObjectiveConfig.eso={self.eso!r} is not allowed; choose one of"
-                             f" {lj.ESO_METHODS}")
+        if not isinstance(self.loop, lj.LoopOptions):
+            raise TypeError(f"ObjectiveConfig.loop must be LoopOptions, got"
+                            f" {type(self.loop).__name__}")
 
 
 def parse_spec(spec: str) -> tuple[str, float | None]:
@@ -218,48 +210,26 @@ def heldout_scenarios(*, plan: lj.OctagonPlan = TUNING_PLAN, seed: int = 1000,
     return tuple(names), out
 
 
-def _rollout_terms(arm, gains, ref: lj.Reference, s: lj.Scenario, cfg: ObjectiveConfig,
-                   remat: bool):
-    """Per-scenario raw terms of one rollout, accumulated in the scan carry (no trajectory).
-
-    The divergence rule is that of ``ladrc_jax.simulate``: once the state stops being finite
-    or a joint error exceeds the threshold the state is frozen and the run is flagged.
-    """
-    init, step = lj.closed_loop(arm, gains, s, dt=cfg.dt, integrator=cfg.integrator,
-                                eso=cfg.eso)
-    xs = lj.step_inputs(ref, s)
-    params, plant0, ctrl0 = init(ref.q[0], xs.noise[0])
+def terms_reducer(s: lj.Scenario, sat_onset: float, n: int, dtype) -> lj.Reducer:
+    """The reducer of one scenario's raw ``Terms``: the four sums of the module docstring over
+    the n steps (a diverged step and the steps after it add nothing), divided by n."""
     umax = jnp.where(jnp.isfinite(s.u_max), s.u_max, 1.0)
     limited = jnp.isfinite(s.u_max)
-    onset = cfg.sat_onset
 
-    def body(carry, inp):
-        plant, ctrl, u_prev, acc, diverged = carry
-        k_inp, x_ref = inp
-        plant_new, ctrl_new, rec = step(params, plant, ctrl, k_inp)
-        q, u = rec[0], rec[3]
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in
-                                    jax.tree_util.tree_leaves((plant_new, ctrl_new))]))
-        ok = finite & jnp.all(jnp.abs(plant_new.q - k_inp.q_r) < cfg.diverge_threshold)
-        now = diverged | ~ok
-        e = lj.forward_kinematics(arm, q) - x_ref
-        du = jnp.where(k_inp.k > 0, u - u_prev, 0.0)
-        over = jnp.where(limited, jnp.maximum(jnp.abs(u) / umax - onset, 0.0), 0.0)
-        inc = jnp.stack([jnp.sum(e**2), jnp.sum(u**2), jnp.sum(du**2), jnp.sum(over**2)])
-        acc = acc + jnp.where(diverged, 0.0, inc)
-        keep = partial(jnp.where, now)
-        plant_new = jax.tree_util.tree_map(keep, plant, plant_new)
-        ctrl_new = jax.tree_util.tree_map(keep, ctrl, ctrl_new)
-        return (plant_new, ctrl_new, u, acc, now), None
+    def update(acc, r: lj.StepRecord):
+        u_prev, total = acc
+        e = r.x - r.x_r
+        du = jnp.where(r.k > 0, r.u - u_prev, 0.0)
+        over = jnp.where(limited, jnp.maximum(jnp.abs(r.u) / umax - sat_onset, 0.0), 0.0)
+        inc = jnp.stack([jnp.sum(e**2), jnp.sum(r.u**2), jnp.sum(du**2), jnp.sum(over**2)])
+        return (r.u, total + jnp.where(r.diverged, 0.0, inc)), None
 
-    if remat:
-        body = jax.checkpoint(body)
-    dtype = ref.x.dtype
-    carry0 = (plant0, ctrl0, jnp.zeros(2, dtype), jnp.zeros(4, dtype), jnp.array(False))
-    (_, _, _, acc, diverged), _ = jax.lax.scan(body, carry0, (xs, ref.x))
-    n = ref.t.shape[0]
-    mean = acc / n
-    return Terms(mean[0], mean[1], mean[2], mean[3] / (1.0 - onset) ** 2, diverged)
+    def finish(acc, outs, carry):
+        mean = acc[1] / n
+        return Terms(mean[0], mean[1], mean[2], mean[3] / (1.0 - sat_onset) ** 2,
+                     carry.diverged)
+
+    return lj.Reducer(lambda carry0: (jnp.zeros(2, dtype), jnp.zeros(4, dtype)), update, finish)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -304,12 +274,26 @@ class Objective:
         """Scenario i of the set (unstacked)."""
         return jax.tree_util.tree_map(lambda x: x[i], self.scenarios)
 
+    @property
+    def dt(self) -> float:
+        """Control period (s): the reference's sampling."""
+        return lj.reference_dt(self.reference)
+
+    @property
+    def options(self) -> lj.LoopOptions:
+        """Loop settings of the rollouts (``config.loop``)."""
+        return self.config.loop
+
     def terms(self, gains, remat: bool = False) -> Terms:
         """Raw terms per scenario, each (S,)."""
-        gains = lj.as_arrays(gains)
-        f = partial(_rollout_terms, self.arm, gains, self.reference, cfg=self.config,
-                    remat=remat)
-        return jax.vmap(f)(self.scenarios)
+        gains, ref, dt = lj.as_arrays(gains), self.reference, self.dt
+
+        def one(s):
+            reducer = terms_reducer(s, self.config.sat_onset, ref.t.shape[0], ref.x.dtype)
+            return lj.run_loop(self.arm, gains, ref, s, reducer, dt=dt, options=self.options,
+                               remat=remat)
+
+        return jax.vmap(one)(self.scenarios)
 
     def per_scenario(self, terms: Terms, weights: Weights | None = None):
         """J_s of each scenario, (S,), from raw ``terms``; ``inf`` where diverged."""
@@ -364,10 +348,8 @@ class Objective:
 
     def simulate(self, gains, i: int = 0) -> lj.Trajectory:
         """Full ``Trajectory`` of scenario i with ``ladrc_jax.simulate`` (figures, metrics)."""
-        c = self.config
-        return lj.simulate(self.arm, gains, self.reference, self.scenario(i), dt=c.dt,
-                           integrator=c.integrator, eso=c.eso,
-                           diverge_threshold=c.diverge_threshold)
+        return lj.simulate(self.arm, gains, self.reference, self.scenario(i),
+                           options=self.options)
 
     def metrics(self, gains) -> dict:
         """``ladrc_jax.tracking_metrics`` of every scenario, {name: dict}."""
@@ -420,7 +402,7 @@ class CustomObjective:
 
 def make_objective(arm: lj.ArmParams | None = None, scenarios: Sequence = DEFAULT_SCENARIOS, *,
                    plan: lj.OctagonPlan = TUNING_PLAN, weights: Weights = Weights(),
-                   config: ObjectiveConfig = ObjectiveConfig(), seed: int = 0,
+                   config: ObjectiveConfig = ObjectiveConfig(), dt: float = 1e-3, seed: int = 0,
                    noise_std: float = DEFAULT_NOISE_STD, u_max=DEFAULT_U_MAX,
                    reference: lj.Reference | None = None, constraints=None) -> Objective:
     """Build the tuning objective (module docstring for the terms and defaults).
@@ -432,6 +414,8 @@ def make_objective(arm: lj.ArmParams | None = None, scenarios: Sequence = DEFAUL
         payload 0, 0.75 and 1.5 kg, corner_steps, edge_steps.
     plan : octagon timing of the rollouts (``TUNING_PLAN``: 5 s).
     weights, config : see ``Weights`` and ``ObjectiveConfig``.
+    dt : control period (s) of the reference built from ``plan`` (a given ``reference``
+        sets its own).
     seed : noise keys are ``PRNGKey(seed + i)`` for scenario i.
     noise_std : angle noise std (rad) added where a scenario has none.
     u_max : (2,) smooth torque limit (N m) added where a scenario has none.
@@ -447,7 +431,8 @@ def make_objective(arm: lj.ArmParams | None = None, scenarios: Sequence = DEFAUL
     names, scens = build_scenarios(scenarios, plan=plan, seed=seed, noise_std=noise_std,
                                    u_max=u_max)
     if reference is None:
-        reference = lj.octagon_reference(arm, dt=config.dt, plan=plan)
+        reference = lj.octagon_reference(arm, dt=dt, plan=plan)
+    lj.reference_dt(reference)  # a reference the loop can run on (validated here)
     obj = Objective(lj.as_arrays(arm), reference, lj.stack_scenarios(scens), names,
                     Weights(*(float(w) for w in weights)), config, plan)
     if constraints is not None:

@@ -290,7 +290,6 @@ class StabilityReport(NamedTuple):
 
 
 DEFAULT_RHO_MAX = 0.9995
-_PLANT_OF = {"rk4": "exact", "euler": "euler", "semi_implicit": "semi_implicit"}
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -338,9 +337,9 @@ def stability_limit(objective, rho_max: float | None = None) -> StabilityLimit:
         if key not in seen:
             seen.add(key)
             arms.append(a)
-    c = objective.config
+    opts = objective.options
     rho_max = DEFAULT_RHO_MAX if rho_max is None else float(rho_max)
-    return StabilityLimit(tuple(arms), float(c.dt), c.eso, _PLANT_OF[c.integrator], rho_max)
+    return StabilityLimit(tuple(arms), objective.dt, opts.eso, opts.plant, rho_max)
 
 
 def default_limit(objective, kind: str):

@@ -145,11 +145,11 @@ def _envelope_fn(arm, dt, eso, plant):
     return _DESIGN_CACHE[key]
 
 
-def design_summary(arm, gains, *, dt: float = 1e-3, eso: str = "zoh",
-                   integrator: str = "rk4") -> dict:
+def design_summary(arm, gains, *, dt: float = 1e-3, options=None) -> dict:
     """Worst loop margins per joint over the analysis envelope (theta2 along the default
     octagon x payload 0 / 0.75 / 1.5 kg, ``ladrc_jax.margins``), tracking in the paper's four
-    scenarios (default plan, no noise: as ``ladrc-jax demo``) in mm, and wo/wc.
+    scenarios (default plan, no noise: as ``ladrc-jax demo``) in mm, and wo/wc, at control
+    period ``dt`` (s) under ``options`` (``ladrc_jax.LoopOptions``, default RK4 and ZOH).
 
     Returns
     -------
@@ -159,9 +159,9 @@ def design_summary(arm, gains, *, dt: float = 1e-3, eso: str = "zoh",
     import ladrc_jax as lj
     from ladrc_jax import margins as mg
 
-    plant = {"rk4": "exact", "euler": "euler", "semi_implicit": "semi_implicit"}[integrator]
+    options = lj.LoopOptions() if options is None else options
     g = lj.as_arrays(type(gains)(*(np.asarray(f, float) for f in gains)))
-    env, fn = _envelope_fn(arm, dt, eso, plant)
+    env, fn = _envelope_fn(arm, dt, options.eso, options.plant)
     worst = mg.worst_case(fn(g))
     margins = {}
     for j in range(2):
@@ -177,8 +177,7 @@ def design_summary(arm, gains, *, dt: float = 1e-3, eso: str = "zoh",
     ref = lj.octagon_reference(arm, dt=dt)
     paper = {}
     for name in PAPER_SCENARIOS:
-        m = lj.tracking_metrics(lj.simulate(arm, g, ref, lj.scenario(name), dt=dt,
-                                            integrator=integrator, eso=eso))
+        m = lj.tracking_metrics(lj.simulate(arm, g, ref, lj.scenario(name), options=options))
         div = bool(m["diverged"])
         paper[name] = {"rms_mm": None if div else 1e3 * m["rms_error_m"],
                        "max_mm": None if div else 1e3 * m["max_error_m"],

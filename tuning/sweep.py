@@ -65,7 +65,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 import ladrc_jax as lj
 from ladrc_jax import theory
 from ladrc_jax.io import atomic_write, json_safe
-from ladrc_jax.rollout import guarded_loop, plant_arm
+from ladrc_jax.loop import plant_arm
 
 GAIN_AXES = ("wc", "wo", "b0", "wc1", "wc2", "wo1", "wo2", "b01", "b02")
 RATIO_AXES = ("wo_wc", "b0_ratio", "b0_ratio1", "b0_ratio2")
@@ -73,7 +73,6 @@ SCENARIO_AXES = ("payload", "noise", "noise1", "noise2", "u_max", "u_max1", "u_m
 AXES = GAIN_AXES + RATIO_AXES + SCENARIO_AXES + ("dt",)
 LOG_AXES = ("wc", "wo", "wc1", "wc2", "wo1", "wo2", "b0", "b01", "b02")
 B0_THETA2 = float(np.pi / 2)  # configuration at which b0_ratio refers to the true gain
-PLANT_OF_INTEGRATOR = {"rk4": "exact", "euler": "euler", "semi_implicit": "semi_implicit"}
 
 # trailing dimensions of every output field
 FIELDS = {
@@ -296,77 +295,67 @@ def apply_point(arm, gains: lj.LADRCGains, scen: lj.Scenario, values: dict):
 @dataclass(frozen=True)
 class _Static:
     dt: float
-    eso: str
-    integrator: str
-    substeps: int
+    options: lj.LoopOptions
     steady_start: float
-    diverge_threshold: float
     jacobian_samples: tuple
     theta2: tuple
 
 
-def _rollout_stats(arm, gains, ref, s, cfg: _Static) -> dict:
-    """One closed-loop rollout reduced to the ``FIELDS`` statistics inside ``lax.scan``."""
-    guarded, xs, loop0 = guarded_loop(arm, gains, ref, s, dt=cfg.dt, integrator=cfg.integrator,
-                                      substeps=cfg.substeps, eso=cfg.eso,
-                                      diverge_threshold=cfg.diverge_threshold)
-    plant0 = loop0[0]
+def stats_reducer(ref: lj.Reference, s: lj.Scenario, wo, dt: float,
+                  steady_start: float) -> lj.Reducer:
+    """The reducer of one sweep point: the ``FIELDS`` statistics of the rollout (those the
+    theorems' bounds are computed from afterwards, and ``e0``, the initial tracking error)."""
     f_dtype = ref.q.dtype
-    t_ss = cfg.steady_start
-    t_delta = t_ss - 10.0 / gains.wo  # (2,) the observer's memory before the window
+    t_delta = steady_start - 10.0 / wo  # (2,) the observer's memory before the window
     finite_umax = jnp.isfinite(s.u_max)
-    z2 = jnp.zeros(2, f_dtype)
-    z23 = jnp.zeros((2, 3), f_dtype)
-    acc0 = dict(se=jnp.zeros((), f_dtype), emax=jnp.zeros((), f_dtype),
-                sej=jnp.zeros((), f_dtype), su=jnp.zeros((), f_dtype),
-                umax=jnp.zeros((), f_dtype), nsat=z2, xi_max=z23, xi_ss=z23,
-                n_ss=jnp.zeros((), f_dtype), delta=z2, f_prev=z2, xi0=z2,
-                tr_max=jnp.zeros((2, 2), f_dtype))
+    n = ref.t.shape[0]
 
-    def step(carry, inputs):
-        inp, x_ref = inputs
-        loop, acc = carry
-        loop, ((q, qd, y, u, d, z, f_true), now) = guarded(loop, inp)
-        u = jnp.where(now, 0.0, u)
-        e = lj.forward_kinematics(arm, q) - x_ref
-        se = jnp.sum(e**2)
-        xi = jnp.abs(jnp.stack([q, qd, f_true], -1) - z)
-        ss = inp.t >= t_ss
-        tr = jnp.abs(jnp.stack([inp.q_r - q, inp.qd_r - qd], -1))
-        rate = jnp.abs(f_true - acc["f_prev"]) / cfg.dt
-        in_delta = (inp.t >= t_delta) & (inp.k > 0)
-        sat = finite_umax & (jnp.abs(u) >= s.u_max * (1 - 1e-6))
-        acc = dict(
+    def init(carry0):
+        z, z2, z23 = jnp.zeros((), f_dtype), jnp.zeros(2, f_dtype), jnp.zeros((2, 3), f_dtype)
+        return dict(se=z, emax=z, sej=z, su=z, umax=z, nsat=z2, xi_max=z23, xi_ss=z23, n_ss=z,
+                    delta=z2, f_prev=z2, xi0=z2, tr_max=jnp.zeros((2, 2), f_dtype),
+                    e0=jnp.stack([jnp.abs(ref.q[0] - carry0.plant.q),
+                                  jnp.abs(ref.qd[0] - carry0.plant.qd)], -1))
+
+    def update(acc, r: lj.StepRecord):
+        se = jnp.sum((r.x - r.x_r) ** 2)
+        xi = jnp.abs(jnp.stack([r.q, r.qd, r.f_true], -1) - r.eso)
+        ss = r.t >= steady_start
+        tr = jnp.abs(jnp.stack([r.q_r - r.q, r.qd_r - r.qd], -1))
+        rate = jnp.abs(r.f_true - acc["f_prev"]) / dt
+        in_delta = (r.t >= t_delta) & (r.k > 0)
+        sat = finite_umax & (jnp.abs(r.u) >= s.u_max * (1 - 1e-6))
+        return dict(
             se=acc["se"] + se, emax=jnp.maximum(acc["emax"], jnp.sqrt(se)),
-            sej=acc["sej"] + jnp.sum((q - inp.q_r) ** 2), su=acc["su"] + jnp.sum(u**2),
-            umax=jnp.maximum(acc["umax"], jnp.max(jnp.abs(u))),
+            sej=acc["sej"] + jnp.sum((r.q - r.q_r) ** 2), su=acc["su"] + jnp.sum(r.u**2),
+            umax=jnp.maximum(acc["umax"], jnp.max(jnp.abs(r.u))),
             nsat=acc["nsat"] + sat,
             xi_max=jnp.where(ss, jnp.maximum(acc["xi_max"], xi), acc["xi_max"]),
             xi_ss=acc["xi_ss"] + jnp.where(ss, xi**2, 0.0), n_ss=acc["n_ss"] + ss,
             delta=jnp.where(in_delta, jnp.maximum(acc["delta"], rate), acc["delta"]),
-            f_prev=f_true,
-            xi0=jnp.where(inp.k == 0, jnp.abs(q - y) + jnp.abs(qd) + jnp.abs(f_true),
+            f_prev=r.f_true,
+            xi0=jnp.where(r.k == 0, jnp.abs(r.q - r.y) + jnp.abs(r.qd) + jnp.abs(r.f_true),
                           acc["xi0"]),
-            tr_max=jnp.where(ss, jnp.maximum(acc["tr_max"], tr), acc["tr_max"]))
-        return (loop, acc), None
+            tr_max=jnp.where(ss, jnp.maximum(acc["tr_max"], tr), acc["tr_max"]),
+            e0=acc["e0"]), None
 
-    ((_, _, diverged, first), acc), _ = jax.lax.scan(step, (loop0, acc0), (xs, ref.x))
-    n = ref.t.shape[0]
-    inf = jnp.asarray(jnp.inf, f_dtype)
-    bad = partial(jnp.where, diverged, inf)
-    e0 = jnp.stack([jnp.abs(ref.q[0] - plant0.q), jnp.abs(ref.qd[0] - plant0.qd)], -1)
-    out = dict(
-        rms_error_m=bad(jnp.sqrt(acc["se"] / n)), max_error_m=bad(acc["emax"]),
-        rms_joint_rad=bad(jnp.sqrt(acc["sej"] / n)), rms_torque_Nm=bad(jnp.sqrt(acc["su"] / n)),
-        max_torque_Nm=bad(acc["umax"]), diverged=diverged.astype(f_dtype),
-        diverged_time_s=jnp.where(first >= 0, first * cfg.dt, jnp.nan).astype(f_dtype),
-        sat_fraction=acc["nsat"] / n,
-        obs_err_max=bad(acc["xi_max"]),
-        obs_err_rms=bad(jnp.sqrt(acc["xi_ss"] / jnp.maximum(acc["n_ss"], 1.0))),
-        delta=bad(acc["delta"]), xi_sum0=acc["xi0"],
-        track_err_max=bad(acc["tr_max"]), e0=e0, e_s0=jnp.sum(e0, axis=-1),
-    )
-    return out
+    def finish(acc, outs, carry):
+        inf = jnp.asarray(jnp.inf, f_dtype)
+        bad = partial(jnp.where, carry.diverged, inf)
+        return dict(
+            rms_error_m=bad(jnp.sqrt(acc["se"] / n)), max_error_m=bad(acc["emax"]),
+            rms_joint_rad=bad(jnp.sqrt(acc["sej"] / n)),
+            rms_torque_Nm=bad(jnp.sqrt(acc["su"] / n)),
+            max_torque_Nm=bad(acc["umax"]), diverged=carry.diverged.astype(f_dtype),
+            diverged_time_s=jnp.where(carry.first >= 0, carry.first * dt,
+                                      jnp.nan).astype(f_dtype),
+            sat_fraction=acc["nsat"] / n,
+            obs_err_max=bad(acc["xi_max"]),
+            obs_err_rms=bad(jnp.sqrt(acc["xi_ss"] / jnp.maximum(acc["n_ss"], 1.0))),
+            delta=bad(acc["delta"]), xi_sum0=acc["xi0"],
+            track_err_max=bad(acc["tr_max"]), e0=acc["e0"], e_s0=jnp.sum(acc["e0"], axis=-1))
+
+    return lj.Reducer(init, update, finish)
 
 
 def _point_fns(arm, base_gains, ref, scen, names, cfg: _Static):
@@ -375,14 +364,15 @@ def _point_fns(arm, base_gains, ref, scen, names, cfg: _Static):
     separate programs. The eigenvalues are taken on the host (``_host_radius``): batched
     LAPACK ``geev`` inside a program sharded over several host devices was seen to
     deadlock, and numpy on the host gives the same numbers on any device count."""
-    plant = PLANT_OF_INTEGRATOR[cfg.integrator]
+    opts = cfg.options
 
     def setup(vec):
         return apply_point(arm, base_gains, scen, {n: vec[i] for i, n in enumerate(names)})
 
     def stats(vec):
         gains, s = setup(vec)
-        out = _rollout_stats(arm, gains, ref, s, cfg)
+        reducer = stats_reducer(ref, s, gains.wo, cfg.dt, cfg.steady_start)
+        out = lj.run_loop(arm, gains, ref, s, reducer, dt=cfg.dt, options=opts)
         out["wc_eff"], out["wo_eff"] = gains.wc, gains.wo
         out["b0_eff"] = jnp.broadcast_to(gains.b0, (2,))
         return out
@@ -392,8 +382,8 @@ def _point_fns(arm, base_gains, ref, scen, names, cfg: _Static):
         b = theory.true_input_gains(plant_arm(arm, s), jnp.asarray(cfg.theta2, ref.q.dtype))
 
         def mat(wc, wo, b0, bj):
-            return theory.linear_closed_loop(wc, wo, b0, bj, cfg.dt, cfg.eso, gains.alpha,
-                                             plant)
+            return theory.linear_closed_loop(wc, wo, b0, bj, cfg.dt, opts.eso, gains.alpha,
+                                             opts.plant)
 
         per_joint = jax.vmap(mat)  # over joints
         b0 = jnp.broadcast_to(gains.b0, (2,))
@@ -403,7 +393,7 @@ def _point_fns(arm, base_gains, ref, scen, names, cfg: _Static):
     def loop(vec):
         gains, s = setup(vec)
         jac = partial(theory.loop_jacobian, arm, gains, ref, scenario=s, dt=cfg.dt,
-                      integrator=cfg.integrator, substeps=cfg.substeps, eso=cfg.eso)
+                      integrator=opts.integrator, substeps=opts.substeps, eso=opts.eso)
         return {"J_loop": jax.vmap(jac)(jnp.asarray(cfg.jacobian_samples))}
 
     return (stats, linear, loop) if cfg.jacobian_samples else (stats, linear)
@@ -564,11 +554,7 @@ def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
         raise TypeError(f"gains must be LADRCGains, got {type(gains).__name__}")
     scen = lj.scenario(scenario, plan=plan) if isinstance(scenario, str) else scenario
     lj.check_scenario(scen)
-    if eso not in lj.ESO_METHODS:
-        raise ValueError(f"eso={eso!r} is not allowed; choose one of {lj.ESO_METHODS}")
-    if integrator not in lj.INTEGRATORS:
-        raise ValueError(f"integrator={integrator!r} is not allowed; choose one of"
-                         f" {lj.INTEGRATORS}")
+    options = lj.LoopOptions(integrator, substeps, eso, float(diverge_threshold))
     if not (isinstance(chunk_size, int) and chunk_size >= 1):
         raise ValueError(f"chunk_size={chunk_size!r} is out of range; allowed integers >= 1")
     axes = _as_axes(axes)
@@ -596,8 +582,8 @@ def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
             ref = lj.octagon_reference(arm, dt=dt_v, plan=plan)
             n = ref.t.shape[0]
             js = tuple(int(k) for k in np.linspace(0, n - 1, jacobian_samples + 2)[1:-1])
-            cfg = _Static(dt_v, eso, integrator, substeps, float(steady_start),
-                          float(diverge_threshold), js, tuple(float(x) for x in theta2))
+            cfg = _Static(dt_v, options, float(steady_start), js,
+                          tuple(float(x) for x in theta2))
             pnames = [nm for nm in names if nm != "dt"]
             sub = table[rows][:, [names.index(nm) for nm in pnames]]
             fns = _compiled_fns(arm_a, gains_a, ref, scen, tuple(pnames), cfg, sharding)
