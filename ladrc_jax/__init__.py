@@ -3,6 +3,7 @@
 # first: XLA_FLAGS must be set before anything makes JAX create its backend
 from ladrc_jax import xla_options  # noqa: F401
 from ladrc_jax.dynamics import (
+                                armature_for_gains,
                                 bias_forces,
                                 forward_dynamics,
                                 inertia_coefficients,
@@ -26,7 +27,6 @@ from ladrc_jax.params import (
                                 ArmParams,
                                 LADRCGains,
                                 PIDGains,
-                                armature_for_gains,
                                 as_arrays,
                                 check_arm,
                                 check_gains,

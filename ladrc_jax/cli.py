@@ -65,6 +65,21 @@ def nonzero_float(text: str) -> float:
     return v
 
 
+def int_at_least(lo: int):
+    """An argparse type: an integer >= ``lo``."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"{text} is out of range; allowed integers >= {lo}")
+        return v
+
+    return parse
+
+
 def _sim_options(p: argparse.ArgumentParser) -> None:
     from ladrc_jax.loop import INTEGRATORS
     from ladrc_jax.observer import ESO_METHODS

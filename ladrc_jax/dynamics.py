@@ -15,6 +15,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ladrc_jax.params import ArmParams
 from ladrc_jax.trig import sincos
@@ -197,3 +198,23 @@ def input_gains(arm: ArmParams, q):
     m11, m12, m22 = _mass_entries(arm, jnp.asarray(q))
     det = m11 * m22 - m12**2
     return jnp.stack([m22 / det, m11 / det], axis=-1)
+
+
+def armature_for_gains(arm: ArmParams, b: tuple[float, float], theta2: float = np.pi / 2):
+    """Armature (J1, J2) that makes (M^-1)_11 = b[0] and (M^-1)_22 = b[1] at ``theta2``.
+
+    With m11 = M11 + J1, m22 = M22 + J2, m12 = M12 and det = m11 m22 - m12^2, the targets
+    are m22/det = b[0] and m11/det = b[1]. So m11 = r m22 with r = b[1]/b[0], and
+    b[0] r m22^2 - m22 - b[0] m12^2 = 0, whose positive root is taken.
+
+    Returns
+    -------
+    (J1, J2) in kg m^2 (may be negative when the bare arm already has lower gains).
+    """
+    a1, a2, a3, _, _ = (float(c) for c in inertia_coefficients(arm._replace(armature=(0.0, 0.0))))
+    c2 = np.cos(theta2)
+    M11, M12, M22 = a1 + a2 * c2, a3 + 0.5 * a2 * c2, a3
+    b1, b2 = b
+    r = b2 / b1
+    m22 = (1.0 + np.sqrt(1.0 + 4.0 * b1**2 * r * M12**2)) / (2.0 * b1 * r)
+    return (r * m22 - M11, m22 - M22)

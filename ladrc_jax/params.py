@@ -18,7 +18,7 @@ import numpy as np
 
 # Reflected motor + reducer inertia that makes the true input gains (M^-1)_11 and
 # (M^-1)_22 of the Table 2 arm equal Table 1's b0 = (20, 55) at theta2 = 90 deg
-# (see ``armature_for_gains`` and docs/model.md, "Input gains and the armature").
+# (see ``ladrc_jax.dynamics.armature_for_gains`` and docs/model.md, "Input gains and the armature").
 DEFAULT_ARMATURE = (0.00922, 0.01626)
 
 
@@ -189,25 +189,3 @@ def check_gains(gains: NamedTuple) -> NamedTuple:
     else:
         raise TypeError(f"gains must be LADRCGains or PIDGains, got {type(gains).__name__}")
     return gains
-
-
-def armature_for_gains(arm: ArmParams, b: tuple[float, float], theta2: float = np.pi / 2):
-    """Armature (J1, J2) that makes (M^-1)_11 = b[0] and (M^-1)_22 = b[1] at ``theta2``.
-
-    With m11 = M11 + J1, m22 = M22 + J2, m12 = M12 and det = m11 m22 - m12^2, the targets
-    are m22/det = b[0] and m11/det = b[1]. So m11 = r m22 with r = b[1]/b[0], and
-    b[0] r m22^2 - m22 - b[0] m12^2 = 0, whose positive root is taken.
-
-    Returns
-    -------
-    (J1, J2) in kg m^2 (may be negative when the bare arm already has lower gains).
-    """
-    from ladrc_jax.dynamics import inertia_coefficients
-
-    a1, a2, a3, _, _ = (float(c) for c in inertia_coefficients(arm._replace(armature=(0.0, 0.0))))
-    c2 = np.cos(theta2)
-    M11, M12, M22 = a1 + a2 * c2, a3 + 0.5 * a2 * c2, a3
-    b1, b2 = b
-    r = b2 / b1
-    m22 = (1.0 + np.sqrt(1.0 + 4.0 * b1**2 * r * M12**2)) / (2.0 * b1 * r)
-    return (r * m22 - M11, m22 - M22)

@@ -15,14 +15,15 @@ this module first.
    in 10. Rollouts, which run as one compiled loop, are not affected.
 
 Options already present in ``XLA_FLAGS`` are kept; ``LADRC_JAX_XLA_DEFAULTS=0`` disables all.
-Imported after the backend exists, it changes nothing and warns.
+Imported after JAX has run a computation (its backend exists), the options have no effect
+until the next process; JAX's public API cannot tell whether the backend exists, so this is
+not detected: import ``ladrc_jax`` before running anything in JAX.
 """
 
 from __future__ import annotations
 
 import os
 import re
-import warnings
 
 XLA_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 XLA_LOOP_THRESHOLD = 1 << 40
@@ -56,29 +57,12 @@ def with_options(flags: str, avx512: bool) -> str:
     return flags.strip()
 
 
-def _backend_started() -> bool:
-    try:
-        from jax._src import xla_bridge
-        return xla_bridge.backends_are_initialized()
-    except (ImportError, AttributeError):
-        return False
-
-
 def configure() -> None:
     """Add the options to ``XLA_FLAGS`` (see the module docstring)."""
     if os.environ.get("LADRC_JAX_XLA_DEFAULTS", "1") == "0":
         return
     flags = os.environ.get("XLA_FLAGS", "").strip()
-    new = with_options(flags, _has_avx512())
-    if new == flags:
-        return
-    if _backend_started():
-        warnings.warn("ladrc_jax was imported after JAX created its backend, so rollouts run"
-                      " several times slower; import ladrc_jax first or set XLA_FLAGS="
-                      f"--xla_backend_extra_options={XLA_LOOP_OPTION}={XLA_LOOP_THRESHOLD}",
-                      RuntimeWarning, stacklevel=2)
-        return
-    os.environ["XLA_FLAGS"] = new
+    os.environ["XLA_FLAGS"] = with_options(flags, _has_avx512())
 
 
 configure()

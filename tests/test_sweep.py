@@ -249,15 +249,18 @@ def test_results_identical_on_one_and_two_devices():
     assert "IDENTICAL" in r.stdout
 
 
-def test_repeated_sweep_reuses_its_compiled_functions():
+def test_repeated_sweep_reuses_its_compiled_functions(monkeypatch):
     """A second sweep with the same context (arm, gains, plan, scenario, options) and other
-    grid values runs the programs compiled by the first; a changed context compiles anew."""
+    grid values runs the programs built by the first; a changed context builds anew."""
+    from tuning import cache
+
+    builds, real = [], sw._point_fns
+    monkeypatch.setattr(sw, "_point_fns", lambda *a: builds.append(a) or real(*a))
+    cache.clear()  # whatever ran before, the first sweep here must build
     kw = dict(KW, jacobian_samples=0)
     first = sw.sweep({"wc": [10.0, 20.0]}, **kw)
-    n = len(sw._COMPILED)
-    fns = list(sw._COMPILED.values())[-1]
     second = sw.sweep({"wc": [30.0, 40.0]}, **kw)
-    assert len(sw._COMPILED) == n and list(sw._COMPILED.values())[-1] is fns
+    assert len(builds) == 1
     assert not np.allclose(first.data["rms_error_m"], second.data["rms_error_m"])
     sw.sweep({"wc": [30.0, 40.0]}, **dict(kw, scenario="payload"))
-    assert len(sw._COMPILED) == n + 1 or len(sw._COMPILED) == 1
+    assert len(builds) == 2

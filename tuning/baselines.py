@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tuning.cache import chunked_map, memoised
 from tuning.fit import batch_tree
 from tuning.objective import Objective
 from tuning.parameterization import Parameterization
@@ -65,35 +66,21 @@ def evaluate(objective: Objective, param: Parameterization, thetas, *, weights=N
     batch = max(1, min(int(batch), m))
     fn = _batch_fn(objective, param)
     dtype = jnp.result_type(float)
-    out = []
-    for i in range(0, m, batch):
-        chunk = thetas[i:i + batch]
-        pad = batch - chunk.shape[0]
-        full = np.concatenate([chunk, np.repeat(chunk[-1:], pad, axis=0)]) if pad else chunk
-        wb = batch_tree(w, batch, dtype)
-        out.append(np.asarray(fn(jnp.asarray(full, dtype), wb))[:chunk.shape[0]])
-    vals = np.concatenate(out).astype(float)
+    wb = batch_tree(w, batch, dtype)
+    out = chunked_map(lambda th: fn(th, wb), thetas, batch, lambda h: jnp.asarray(h, dtype))
+    vals = np.asarray(out, float)
     return np.where(np.isfinite(vals), vals, np.inf)
 
 
-_FN_CACHE: dict = {}  # compiled functions per (objective, param); holds a few entries
-
-
-def _cache_put(key, value):
-    if len(_FN_CACHE) >= 8:
-        _FN_CACHE.clear()
-    _FN_CACHE[key] = value
-
-
 def _batch_fn(objective, param):
-    key = (id(objective), id(param))
-    if key not in _FN_CACHE:
+    def build():
         kw = {"barrier": False} if isinstance(objective, Objective) else {}
 
         def value(theta, w):  # loop constraints screen candidates; no barrier in the value
             return objective(param.to_gains(theta), w, **kw)
-        _cache_put(key, (objective, param, jax.jit(jax.vmap(value))))
-    return _FN_CACHE[key][2]
+        return jax.jit(jax.vmap(value))
+
+    return memoised("search value", (objective, param), build)
 
 
 _RADIUS_CHUNK = 512
@@ -104,18 +91,10 @@ def _stable(param, limit, thetas) -> np.ndarray:
     thetas = np.asarray(thetas)
     if limit is None or param.kind not in getattr(limit, "kinds", ("ladrc",)) or len(thetas) == 0:
         return np.ones(len(thetas), bool)
-    key = ("radius", id(param), id(limit))
-    if key not in _FN_CACHE:
-        _cache_put(key, (param, limit, jax.jit(jax.vmap(
-            lambda th: jnp.max(limit.radius(param.to_gains(th)))))))
-    fn = _FN_CACHE[key][2]
-    out = []
-    for i in range(0, len(thetas), _RADIUS_CHUNK):  # fixed chunk shape: one compilation
-        chunk = thetas[i:i + _RADIUS_CHUNK]
-        pad = _RADIUS_CHUNK - len(chunk)
-        full = np.concatenate([chunk, np.repeat(chunk[-1:], pad, axis=0)]) if pad else chunk
-        out.append(np.asarray(fn(jnp.asarray(full, jnp.result_type(float))))[:len(chunk)])
-    return np.concatenate(out) < limit.rho_max
+    fn = memoised("search radius", (param, limit), lambda: jax.jit(jax.vmap(
+        lambda th: jnp.max(limit.radius(param.to_gains(th))))))
+    put = lambda h: jnp.asarray(h, jnp.result_type(float))  # noqa: E731
+    return chunked_map(fn, thetas, _RADIUS_CHUNK, put) < limit.rho_max
 
 
 def _result(method, objective, param, thetas, vals, budget, discarded) -> SearchResult:

@@ -37,15 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
-SLOPE_MIN_POINTS = 3
-# a rollout "lost the reference" when it diverged (joint error > pi) or its Cartesian error
-# exceeded half the octagon's circumradius; stable rollouts stay below ~10 mm
-LOST_ERROR_M = 0.05
-
 
 def register(subparsers) -> None:
     """Add the `sweep` parser to the ladrc-jax command line."""
-    from ladrc_jax.cli import positive_float
+    from ladrc_jax.cli import int_at_least, nonneg_float, positive_float
     from ladrc_jax.loop import INTEGRATORS
     from ladrc_jax.observer import ESO_METHODS
     from ladrc_jax.scenarios import SCENARIOS
@@ -64,15 +59,15 @@ def register(subparsers) -> None:
                    help="control period (s); default 0.001")
     p.add_argument("--gains", choices=("simulation", "experiment"), default="simulation",
                    help="base gains: Table 1 (simulation) or Table 3 (experiment)")
-    p.add_argument("--armature", type=_nonneg, nargs=2, metavar=("J1", "J2"),
+    p.add_argument("--armature", type=nonneg_float, nargs=2, metavar=("J1", "J2"),
                    help="reflected actuator inertia (kg m^2); 0 0 is the bare arm")
     p.add_argument("--segment-time", type=positive_float, default=None,
                    help="octagon edge duration (s), no final hold; default: the full 9.5 s"
                    " plan (1 s edges)")
-    p.add_argument("--steady-start", type=_nonneg, default=0.5,
+    p.add_argument("--steady-start", type=nonneg_float, default=0.5,
                    help="start of the steady-state window T1 (s)")
-    p.add_argument("--chunk", type=_pos_int, default=512, help="points per compiled batch")
-    p.add_argument("--jacobian-samples", type=_nonneg_int, default=4,
+    p.add_argument("--chunk", type=int_at_least(1), default=512, help="points per compiled batch")
+    p.add_argument("--jacobian-samples", type=int_at_least(0), default=4,
                    help="reference samples for the nonlinear-loop Jacobian (0: skip)")
     p.add_argument("--float64", action="store_true",
                    help="compute in float64 (recommended for the theorem checks: float32"
@@ -83,260 +78,6 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _nonneg(text: str) -> float:
-    from ladrc_jax.cli import nonneg_float
-
-    return nonneg_float(text)
-
-
-def _int(text: str, lo: int) -> int:
-    import argparse
-
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
-    if v < lo:
-        raise argparse.ArgumentTypeError(f"{text} is out of range; allowed integers >= {lo}")
-    return v
-
-
-def _pos_int(text: str) -> int:
-    return _int(text, 1)
-
-
-def _nonneg_int(text: str) -> int:
-    return _int(text, 0)
-
-
-# ----------------------------------------------------------------------------------------
-# summary
-
-
-def _grid_axes(result) -> list[str]:
-    return [d for d in result.dims if len(result.coords[d]) > 1]
-
-
-def _squeeze(result):
-    """A copy of the result with its length-1 grid axes dropped (grid mode only)."""
-    from tuning.sweep import SweepResult
-
-    if result.dims == ("point",):
-        return result
-    keep = [i for i, d in enumerate(result.dims) if len(result.coords[d]) > 1]
-    drop = tuple(i for i in range(len(result.dims)) if i not in keep)
-    data = {k: np.squeeze(v, axis=drop) if drop else v for k, v in result.data.items()}
-    dims = tuple(result.dims[i] for i in keep)
-    return SweepResult(dims, {d: result.coords[d] for d in dims}, data, result.extra_dims,
-                       result.attrs)
-
-
-def _wo_name(dims) -> str | None:
-    return next((d for d in ("wo", "wo1", "wo2", "wo_wc") if d in dims), None)
-
-
-def _wc_name(dims) -> str | None:
-    return next((d for d in ("wc", "wc1", "wc2") if d in dims), None)
-
-
-def _slice_at_middle(result, along: str):
-    """(index tuple selecting a 1-D line along ``along``, label) at the middle of the others."""
-    idx, label = [], []
-    for d in result.dims:
-        if d == along:
-            idx.append(slice(None))
-        else:
-            m = len(result.coords[d]) // 2
-            idx.append(m)
-            label.append(f"{d}={result.coords[d][m]:.4g}")
-    return tuple(idx), ", ".join(label)
-
-
-def observer_slopes(result, wo_axis: str, idx: tuple) -> dict:
-    """Fitted log-log slopes of the steady observer errors vs wo along one grid line.
-
-    Fit range: the non-diverged points of the line. Returns {"slopes": (2, 3) list,
-    "fit_range": [wo_min, wo_max]}.
-    """
-    from tuning.sweep import loglog_slope
-
-    x = np.asarray(result.data["wo_eff"][idx])  # (n, 2)
-    err = result.data["obs_err_max"][idx]  # (n, 2, 3)
-    ok = result.data["diverged"][idx] < 0.5
-    slopes = [[loglog_slope(x[ok, j], err[ok, j, i]) if ok.sum() >= SLOPE_MIN_POINTS
-               else float("nan") for i in range(3)] for j in range(2)]
-    rng = [float(x[ok].min()), float(x[ok].max())] if ok.any() else [None, None]
-    return {"slopes": slopes, "fit_range": rng}
-
-
-def summarise(result) -> dict:
-    """Checks of a sweep: Theorem 1, monotonicity and its attribution, slopes, stability."""
-    from tuning.sweep import attribute, boundary_agreement, theorem1_check
-
-    r = _squeeze(result)
-    d = r.data
-    out: dict = {"dims": list(r.dims), "shape": list(r.shape), "attrs": r.attrs}
-    out["diverged_fraction"] = float(np.mean(d["diverged"] > 0.5))
-    t1 = theorem1_check(r)
-    out["theorem1"] = {k: np.asarray(v).tolist() for k, v in t1.items()}
-    wo, wc = _wo_name(r.dims), _wc_name(r.dims)
-    mono = {}
-    for name in (wo, wc):
-        if name is None or r.dims == ("point",):
-            continue
-        ax = r.dims.index(name)
-        a = attribute(r, ax)
-        z3 = np.max(d["obs_err_max"][..., 2], axis=-1)
-        a_obs = attribute(r, ax, z3)
-        mono[name] = {"rms_error_monotone_fraction": a["monotone_fraction"],
-                      "rms_error_failures": a["counts"],
-                      "observer_z3_monotone_fraction": a_obs["monotone_fraction"],
-                      "observer_z3_failures": a_obs["counts"]}
-    out["monotonicity"] = mono
-    if wo is not None and wo != "wo_wc" and r.dims != ("point",):
-        idx, label = _slice_at_middle(r, wo)
-        out["observer_slopes"] = {**observer_slopes(r, wo, idx), "at": label}
-    rho = np.max(d["rho_linear"], axis=-1)
-    div = d["diverged"] > 0.5
-    stab = {"predicted_unstable_fraction": float(np.mean(rho >= 1))}
-    lost = div | (np.nan_to_num(d["max_error_m"], nan=np.inf) > LOST_ERROR_M)
-    stab["lost_fraction"] = float(np.mean(lost))
-    if len(r.dims) == 2 and r.dims != ("point",):
-        preds = [("linear", rho >= 1)]
-        if np.all(np.isfinite(d["rho_loop"])):
-            preds.append(("jacobian", d["rho_loop"] >= 1))
-        for name, pred in preds:
-            for obs_name, obs in (("diverged", div), ("lost", lost)):
-                ba = boundary_agreement(pred, obs)
-                stab[f"{name}_vs_{obs_name}_nonadjacent"] = ba["agreement"]
-                stab[f"{name}_vs_{obs_name}_all"] = ba["agreement_all"]
-            stab[f"{name}_n_nonadjacent"] = ba["n_cells"]
-    out["stability"] = stab
-    return out
-
-
-# ----------------------------------------------------------------------------------------
-# figures
-
-
-def heatmap_figure(result):
-    """RMS error over the first two multi-valued axes, with the rho = 1 contours."""
-    import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
-
-    r = _squeeze(result)
-    ya, xa = r.dims[0], r.dims[1]
-    extra = tuple(len(r.coords[d]) // 2 for d in r.dims[2:])
-    sel = (slice(None), slice(None)) + extra
-    x, y = r.coords[xa], r.coords[ya]
-    rms = np.asarray(r.data["rms_error_m"][sel], float) * 1e3
-    div = r.data["diverged"][sel] > 0.5
-    fig, ax = plt.subplots(figsize=(7.5, 6), layout="constrained")
-    Z = np.where(div | ~np.isfinite(rms), np.nan, np.log10(np.maximum(rms, 1e-12)))
-    cmap = plt.get_cmap("viridis").with_extremes(bad="0.75")
-    mesh = ax.pcolormesh(x, y, Z, shading="nearest", cmap=cmap)
-    fig.colorbar(mesh, ax=ax, label="log10 RMS Cartesian error (mm); grey: diverged")
-    rho = np.max(r.data["rho_linear"][sel], axis=-1)
-    handles = []
-    if np.nanmin(rho) < 1 < np.nanmax(rho):
-        ax.contour(x, y, rho, levels=[1.0], colors="w", linestyles="--", linewidths=1.5)
-        handles.append(Line2D([], [], color="w", ls="--", label="linear loop rho = 1"))
-    rl = r.data["rho_loop"][sel]
-    if np.all(np.isfinite(rl)) and np.min(rl) < 1 < np.max(rl):
-        ax.contour(x, y, rl, levels=[1.0], colors="r", linewidths=1.5)
-        handles.append(Line2D([], [], color="r", label="step Jacobian rho = 1"))
-    for a, name in ((ax.set_xscale, xa), (ax.set_yscale, ya)):
-        from tuning.sweep import axis_spacing
-
-        if axis_spacing(name) == "log":
-            a("log")
-    ax.set_xlabel(xa)
-    ax.set_ylabel(ya)
-    if handles:
-        leg = ax.legend(handles=handles, loc="lower right", fontsize=8, facecolor="0.3")
-        for t in leg.get_texts():
-            t.set_color("w")
-    fixed = [f"{d}={result.coords[d][0]:.4g}" for d in result.dims
-             if d != "point" and len(result.coords[d]) == 1]
-    at = ", ".join([f"{d}={r.coords[d][i]:.4g}" for d, i in zip(r.dims[2:], extra, strict=True)]
-                   + fixed)
-    ax.set_title(f"RMS error, eso={r.attrs.get('eso')}, scenario={r.attrs.get('scenario')}"
-                 + (f" ({at})" if at else ""))
-    return fig
-
-
-def observer_figure(result):
-    """Measured steady observer errors vs wo (log-log) with the Theorem 1 bound."""
-    import matplotlib.pyplot as plt
-
-    r = _squeeze(result)
-    wo = _wo_name(r.dims)
-    idx, label = _slice_at_middle(r, wo)
-    x = r.data["wo_eff"][idx]
-    err, sig = r.data["obs_err_max"][idx], r.data["sigma"][idx]
-    ok = r.data["diverged"][idx] < 0.5
-    slopes = observer_slopes(r, wo, idx)["slopes"]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4), layout="constrained")
-    units = ("rad", "rad/s", "rad/s^2")
-    for i, ax in enumerate(axes):
-        for j, c in ((0, "tab:blue"), (1, "tab:red")):
-            ax.loglog(x[ok, j], err[ok, j, i], "o-", ms=3, color=c,
-                      label=f"joint {j + 1} measured (slope {slopes[j][i]:.2f})")
-            ax.loglog(x[ok, j], sig[ok, j, i], "--", color=c, label=f"joint {j + 1} bound (38)")
-        ax.set_xlabel("wo (rad/s)")
-        ax.set_ylabel(f"max |xi~{i + 1}| ({units[i]})")
-        ax.set_title(f"i = {i + 1} (eq. 38: O(wo^-{3 - i}))")
-        ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7)
-    fig.suptitle(f"Theorem 1: steady observer error vs wo ({label})")
-    return fig
-
-
-def tracking_figure(result):
-    """Steady joint tracking error vs wc with the Theorem 2 bounds."""
-    import matplotlib.pyplot as plt
-
-    r = _squeeze(result)
-    wc = _wc_name(r.dims)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
-    if "wo_wc" in r.dims:
-        k = r.dims.index("wo_wc")
-        lines = [(i, f"wo/wc={v:g}") for i, v in enumerate(r.coords["wo_wc"])]
-    else:
-        lines = [(None, "")]
-    colors = plt.get_cmap("viridis")(np.linspace(0, 0.9, len(lines)))
-    for (li, lab), col in zip(lines, colors, strict=True):
-        if li is None:
-            idx, label = _slice_at_middle(r, wc)
-        else:
-            idx = [len(r.coords[d]) // 2 for d in r.dims]
-            idx[r.dims.index(wc)] = slice(None)
-            idx[k] = li
-            idx = tuple(idx)
-            label = lab
-        x = r.data["wc_eff"][idx][:, 1]
-        ok = r.data["diverged"][idx] < 0.5
-        for j, ax in enumerate(axes):
-            e = r.data["track_err_max"][idx][:, j, 0]
-            ax.loglog(x[ok], e[ok], "o-", ms=3, color=col, label=f"measured {label}")
-            ax.loglog(x[ok], r.data["lambda_paper"][idx][ok, j, 0], ":", color=col,
-                      label=f"eq. (55) lambda_1 {label}")
-            ax.loglog(x[ok], r.data["lambda_steady"][idx][ok, j, 0], "--", color=col,
-                      label=f"from (46) {label}")
-    for j, ax in enumerate(axes):
-        ax.set_xlabel("wc (rad/s)")
-        ax.set_ylabel(f"max |e1| joint {j + 1} (rad), t >= T1")
-        ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=6)
-    fig.suptitle("Theorem 2: tracking error vs wc" + ("" if lines[0][0] is not None
-                                                        else f" ({label})"))
-    return fig
-
-
-# ----------------------------------------------------------------------------------------
-# run
-
-
 def run(args) -> int:
     from ladrc_jax.cli import UsageError
 
@@ -345,8 +86,9 @@ def run(args) -> int:
 
         jax.config.update("jax_enable_x64", True)
     import ladrc_jax as lj
-    from ladrc_jax.io import json_safe, save_figure, write_json
+    from ladrc_jax.io import json_safe, write_json
     from tuning import sweep as sw
+    from tuning.sweep_plots import write_figures
 
     specs = args.grid or ["wo=50:1500:64", "wc=5:200:64"]
     try:
@@ -374,28 +116,10 @@ def run(args) -> int:
     out = args.out
     sw.save_npz(result, out / "sweep.npz")
     sw.save_csv(result, out / "sweep.csv")
-    summary = summarise(result)
+    summary = sw.summarise(result)
     summary["wall_time_s"] = wall
-    figures = []
-    if not args.no_figures and not args.list:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        multi = _grid_axes(result)
-        if len(multi) >= 2:
-            figures.append(("heatmap.png", heatmap_figure(result)))
-        r = _squeeze(result)
-        wo = _wo_name(r.dims)
-        if wo is not None and wo != "wo_wc":
-            figures.append(("observer_error.png", observer_figure(result)))
-        if _wc_name(r.dims) is not None:
-            figures.append(("tracking_error.png", tracking_figure(result)))
-        for fname, fig in figures:
-            save_figure(fig, out / fname)
-            plt.close(fig)
-    summary["files"] = ["sweep.npz", "sweep.csv", "summary.json"] + [f for f, _ in figures]
+    figures = [] if args.no_figures or args.list else write_figures(result, out)
+    summary["files"] = ["sweep.npz", "sweep.csv", "summary.json"] + figures
     write_json(out / "summary.json", summary)
     if args.json:
         print(json.dumps(json_safe(summary), allow_nan=False))
@@ -405,6 +129,8 @@ def run(args) -> int:
 
 
 def _text(s: dict, out: Path) -> str:
+    from tuning import sweep as sw
+
     lines = [f"sweep over {' x '.join(s['dims'])} = {s['shape']} points"
              f" in {s['wall_time_s']:.1f} s; diverged {100 * s['diverged_fraction']:.1f} %"]
     t1 = s["theorem1"]
@@ -424,7 +150,7 @@ def _text(s: dict, out: Path) -> str:
     st = s["stability"]
     msg = (f"predicted unstable {100 * st['predicted_unstable_fraction']:.1f} %, diverged"
            f" {100 * s['diverged_fraction']:.1f} %, lost (diverged or error > "
-           f"{1e3 * LOST_ERROR_M:.0f} mm) {100 * st['lost_fraction']:.1f} %")
+           f"{1e3 * sw.LOST_ERROR_M:.0f} mm) {100 * st['lost_fraction']:.1f} %")
     for name in ("linear", "jacobian"):
         if f"{name}_vs_diverged_nonadjacent" in st:
             msg += (f"\n  boundary agreement, {name} prediction, on {st[f'{name}_n_nonadjacent']}"

@@ -9,7 +9,6 @@ baseline at the same rollout budget, evaluates the held-out scenarios and writes
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -20,24 +19,11 @@ import numpy as np
 
 CHECKPOINT = "checkpoint.npz"
 SEARCH_FACTOR = 1.5  # constrained search baseline: box x/÷ 1.5 around the feasible start
-_OBJECTIVES: dict = {}
-
-
-def _int_type(lo: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
-        if v < lo:
-            raise argparse.ArgumentTypeError(f"{text} is out of range; allowed integers >= {lo}")
-        return v
-    return parse
 
 
 def register(subparsers) -> None:
     """Add the `tune` parser to the ladrc-jax command line."""
-    from ladrc_jax.cli import nonneg_float, positive_float
+    from ladrc_jax.cli import int_at_least, nonneg_float, positive_float
     from ladrc_jax.loop import INTEGRATORS
     from ladrc_jax.observer import ESO_METHODS
     from tuning.objective import DEFAULT_SCENARIOS, TUNING_PLAN
@@ -50,19 +36,19 @@ def register(subparsers) -> None:
     p.add_argument("--controller", choices=("ladrc", "pid"), default="ladrc")
     p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), metavar="SPEC",
                    help="scenario set: NAME or NAME@PAYLOAD_KG (default: %(default)s)")
-    p.add_argument("--iterations", type=_int_type(1), default=200,
+    p.add_argument("--iterations", type=int_at_least(1), default=200,
                    help="optimiser iterations (default: %(default)s)")
     p.add_argument("--lr", type=positive_float, default=0.05,
                    help="Adam learning rate in log-gain units (default: %(default)s)")
-    p.add_argument("--seed", type=_int_type(0), default=0,
+    p.add_argument("--seed", type=int_at_least(0), default=0,
                    help="noise keys (seed + i) and baseline draws; held-out uses seed + 1000")
     p.add_argument("--baseline", choices=("random", "grid", "none"), default="random",
                    help="search baseline at the same rollout budget (default: %(default)s)")
-    p.add_argument("--pareto", type=_int_type(0), default=0, metavar="K",
+    p.add_argument("--pareto", type=int_at_least(0), default=0, metavar="K",
                    help="also tune K members over effort weights x0.1..x10 (0: off)")
-    p.add_argument("--pareto-iterations", type=_int_type(1), default=None, metavar="N",
+    p.add_argument("--pareto-iterations", type=int_at_least(1), default=None, metavar="N",
                    help="iterations of the Pareto run (default: --iterations)")
-    p.add_argument("--front-designs", type=_int_type(1), default=256, metavar="N",
+    p.add_argument("--front-designs", type=int_at_least(1), default=256, metavar="N",
                    help="with --pareto: random designs (x/÷ 3 around Table 1) on the tracking"
                    " vs envelope 1/Ms figure front.png (default: %(default)s)")
     p.add_argument("--gains", choices=("simulation", "experiment"), default="simulation",
@@ -105,7 +91,7 @@ def register(subparsers) -> None:
                    help="observer discretisation (sets the stability limit too)")
     p.add_argument("--armature", type=nonneg_float, nargs=2, metavar=("J1", "J2"),
                    default=None, help="reflected actuator inertia (kg m^2); 0 0 is the bare arm")
-    p.add_argument("--checkpoint-every", type=_int_type(1), default=10, metavar="N",
+    p.add_argument("--checkpoint-every", type=int_at_least(1), default=10, metavar="N",
                    help="save the run state every N iterations (default: %(default)s)")
     p.add_argument("--out", type=Path, default=Path("tune_out"), help="output directory")
     p.add_argument("--resume", action="store_true", help=f"continue from DIR/{CHECKPOINT}")
@@ -151,6 +137,7 @@ def run(args) -> int:
     from ladrc_jax.cli import UsageError
     from tuning import report as rp
     from tuning.baselines import grid_search, random_search
+    from tuning.cache import memoised
     from tuning.constraints import ConstraintError, Constraints
     from tuning.fit import default_optimizer, fit, rollouts_to_reach
     from tuning.objective import TUNING_PLAN, ObjectiveConfig, make_heldout, make_objective
@@ -176,14 +163,16 @@ def run(args) -> int:
         min_gain_margin_up_db=args.min_gain_margin_up,
         min_gain_margin_down_db=args.min_gain_margin_down,
         max_noise_to_torque=args.max_noise_gain, b_uncertainty=args.robust or 1.0)
-    key = (tuple(np.ravel(np.concatenate([np.ravel(np.asarray(x, float)) for x in arm]))),
-           tuple(args.scenarios), args.seed, plan, config, constraints)
-    if key not in _OBJECTIVES:  # repeated runs in one process reuse the compiled objective
-        _OBJECTIVES.clear()
+
+    def objectives():
         obj = make_objective(arm, scenarios=args.scenarios, seed=args.seed, plan=plan,
                              config=config, constraints=constraints)
-        _OBJECTIVES[key] = {"objective": obj, "heldout": make_heldout(obj, args.seed + 1000)}
-    cached = _OBJECTIVES[key]
+        return {"objective": obj, "heldout": make_heldout(obj, args.seed + 1000)}
+
+    # repeated runs in one process reuse the objectives (and so their compiled programs)
+    key = (type(arm)(*(np.asarray(x, float) for x in arm)), tuple(args.scenarios), args.seed,
+           plan, config, constraints)
+    cached = memoised("tune objectives", key, objectives)
     objective, heldout = cached["objective"], cached["heldout"]
     lad, pid = lj.paper_gains(args.gains)
     init = lad if args.controller == "ladrc" else pid

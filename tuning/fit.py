@@ -47,6 +47,7 @@ import numpy as np
 import optax
 
 from ladrc_jax.io import json_safe
+from tuning.cache import memoised
 from tuning.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, unflatten_tree
 from tuning.objective import Objective, Weights
 from tuning.parameterization import (
@@ -153,7 +154,11 @@ def _value_and_grad_fn(objective, param, mode: str):
         value = _value_fn(objective, param, remat=False)
 
         def vg(theta, w):
-            g, v = jax.jacfwd(lambda t: (value(t, w), value(t, w)), has_aux=True)(theta)
+            def pair(t):  # the value traced once, returned as output and as aux
+                v = value(t, w)
+                return v, v
+
+            g, v = jax.jacfwd(pair, has_aux=True)(theta)
             return v, g
         return vg
     if mode == "reverse":
@@ -169,17 +174,6 @@ def _radius_fn(param: Parameterization, limit: StabilityLimit | None):
     return radius
 
 
-_CACHE: dict = {}  # compiled functions per (objective, param, mode, limit); a few entries
-
-
-def _cached(key, objs, build):
-    if key not in _CACHE:
-        if len(_CACHE) >= 8:
-            _CACHE.clear()
-        _CACHE[key] = (objs, build())  # objs keep the ids in the key alive
-    return _CACHE[key][1]
-
-
 def _compile_eval(objective, param, mode, limit):
     """jit(vmap(theta, w -> (value, grad, radius))) over a member axis."""
     def build():
@@ -190,14 +184,13 @@ def _compile_eval(objective, param, mode, limit):
             v, g = vg(theta, w)
             return v, g, radius(theta)
         return jax.jit(jax.vmap(one))
-    key = ("eval", id(objective), id(param), mode, id(limit))
-    return _cached(key, (objective, param, limit), build)
+    return memoised("fit eval", (objective, param, mode, limit), build)
 
 
 def _compile_value(objective, param):
     def build():
         return jax.jit(jax.vmap(_value_fn(objective, param, remat=False)))
-    return _cached(("value", id(objective), id(param)), (objective, param), build)
+    return memoised("fit value", (objective, param), build)
 
 
 def _time(fn, *args, repeats: int = 2) -> tuple[float, float]:
@@ -334,11 +327,17 @@ def _load(path, fingerprint, opt_template, dtype):
     return st, meta
 
 
-def _run(objective: Objective, param: Parameterization, theta0, weights_batched, optimizer,
+def run_members(objective: Objective, param: Parameterization, theta0, weights_batched, optimizer,
          steps: int, *, mode: str, limit, rollouts_per_grad, checkpoint, checkpoint_every,
          resume, callback, min_scale, meta):
-    """Shared loop over K members (``weights_batched``: leaves with leading axis K); returns
-    (stacked records dict, mode, rpg, stop_reason)."""
+    """The tuning loop of ``fit`` over K members at once (``weights_batched``: leaves with
+    leading axis K, ``theta0`` (K, n)); ``pareto_front`` runs it with K effort weights.
+
+    Returns
+    -------
+    (records: {key: (iterations + 1, K, ...) array}, mode, rollouts per gradient,
+    stop reason); ``history_of`` turns them into a ``History``.
+    """
     theta0 = jnp.atleast_2d(jnp.asarray(theta0, jnp.result_type(float)))
     k, dtype = theta0.shape[0], theta0.dtype
     w = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), weights_batched)
@@ -438,7 +437,9 @@ def _trim(st: _LoopState) -> None:
         del st.rec[key][st.iteration + 1:]
 
 
-def _history(param: Parameterization, recs: dict, mode, rpg, stop_reason, squeeze: bool):
+def history_of(param: Parameterization, recs: dict, mode, rpg, stop_reason,
+               squeeze: bool) -> History:
+    """The ``History`` of ``run_members``' records; ``squeeze`` drops the member axis (K = 1)."""
     theta = recs["theta"]
     gains = jax.vmap(jax.vmap(param.to_gains))(jnp.asarray(theta))
     gains = type(gains)(*(np.asarray(f) for f in gains))
@@ -504,12 +505,12 @@ def fit(objective: Objective, init, optimizer=None, steps: int = 200, *,
     weights = objective.weights if weights is None else weights
     theta0 = param.from_gains(init)[None]
     wb = batch_tree(weights, 1, jnp.result_type(float))
-    recs, mode, rpg, stop = _run(objective, param, theta0, wb, optimizer, int(steps),
-                                 mode=mode, limit=limit, rollouts_per_grad=rollouts_per_grad,
-                                 checkpoint=checkpoint, checkpoint_every=int(checkpoint_every),
-                                 resume=resume, callback=callback, min_scale=min_scale,
-                                 meta=meta)
-    return _history(param, recs, mode, rpg, stop, squeeze=True)
+    recs, mode, rpg, stop = run_members(
+        objective, param, theta0, wb, optimizer, int(steps), mode=mode, limit=limit,
+        rollouts_per_grad=rollouts_per_grad, checkpoint=checkpoint,
+        checkpoint_every=int(checkpoint_every), resume=resume, callback=callback,
+        min_scale=min_scale, meta=meta)
+    return history_of(param, recs, mode, rpg, stop, squeeze=True)
 
 
 def rollouts_to_reach(history: History, target: float):

@@ -46,7 +46,6 @@ paper's 9.5 s plan and moves twice as fast, so tracking differences show more.
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 from typing import Any, NamedTuple, Sequence
 
 import jax
@@ -55,6 +54,7 @@ import numpy as np
 
 import ladrc_jax as lj
 from ladrc_jax.params import check_range
+from tuning.cache import memoised
 
 TUNING_PLAN = lj.OctagonPlan(approach_time=1.0, segment_time=0.5, hold_time=0.0)
 
@@ -295,6 +295,11 @@ class Objective:
 
         return jax.vmap(one)(self.scenarios)
 
+    def concrete_terms(self, gains) -> Terms:
+        """``terms(gains)`` evaluated by a compiled program kept per objective value."""
+        fn = memoised("objective terms", self, lambda: jax.jit(self.terms))
+        return fn(lj.as_arrays(gains))
+
     def per_scenario(self, terms: Terms, weights: Weights | None = None):
         """J_s of each scenario, (S,), from raw ``terms``; ``inf`` where diverged."""
         w = self.weights if weights is None else weights
@@ -330,7 +335,7 @@ class Objective:
         ``track_rms_m``, ``effort_rms_Nm``, ``increment_rms_Nm``, ``saturation``,
         ``diverged``.
         """
-        t = jax.tree_util.tree_map(np.asarray, _terms_jit(self, lj.as_arrays(gains)))
+        t = jax.tree_util.tree_map(np.asarray, self.concrete_terms(gains))
         js = np.asarray(self.per_scenario(Terms(*map(jnp.asarray, t)), weights))
         scen = {}
         for i, name in enumerate(self.names):
@@ -362,12 +367,6 @@ class Objective:
     def plant_arms(self) -> list:
         """The plant ``ArmParams`` of each scenario (payload, mass and armature applied)."""
         return [lj.plant_arm(self.arm, self.scenario(i)) for i in range(self.n_scenarios)]
-
-
-@partial(jax.jit, static_argnums=0)
-def _terms_jit(objective: Objective, gains):
-    # Objective hashes by identity (eq=False), so it can be a static argument.
-    return objective.terms(gains)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

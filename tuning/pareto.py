@@ -16,8 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tuning.fit import History, _history, _run, default_optimizer
-from tuning.objective import Objective, Weights, _terms_jit
+from tuning.fit import History, default_optimizer, history_of, run_members
+from tuning.objective import Objective, Weights
 from tuning.parameterization import check_start, default_limit, parameterization
 
 
@@ -82,15 +82,15 @@ def pareto_front(objective: Objective, init, scales, steps: int = 200, optimizer
     weights = Weights(jnp.full(k, base.track), jnp.asarray(base.effort * scales),
                       jnp.asarray(base.increment * scales), jnp.full(k, base.saturation))
     theta0 = np.repeat(param.from_gains(init)[None], k, axis=0)
-    recs, mode, rpg, stop = _run(objective, param, theta0, weights, optimizer, int(steps),
-                                 mode=mode, limit=limit, rollouts_per_grad=rollouts_per_grad,
-                                 checkpoint=None, checkpoint_every=0, resume=False,
-                                 callback=callback, min_scale=1e-6, meta=None)
-    hist = _history(param, recs, mode, rpg, stop, squeeze=False)
+    recs, mode, rpg, stop = run_members(
+        objective, param, theta0, weights, optimizer, int(steps), mode=mode, limit=limit,
+        rollouts_per_grad=rollouts_per_grad, checkpoint=None, checkpoint_every=0, resume=False,
+        callback=callback, min_scale=1e-6, meta=None)
+    hist = history_of(param, recs, mode, rpg, stop, squeeze=False)
     final = jnp.asarray(hist.theta[-1])
     gains = jax.vmap(param.to_gains)(final)
     # one member at a time through the objective's compiled terms (shared with breakdown)
-    per = [_terms_jit(objective, param.to_gains(final[i])) for i in range(k)]
+    per = [objective.concrete_terms(param.to_gains(final[i])) for i in range(k)]
     t = jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *per)
     div = t.diverged
 

@@ -126,23 +126,21 @@ def write_report(out: Path, report: dict) -> Path:
 PAPER_SCENARIOS = ("nominal", "payload", "corner_steps", "edge_steps")
 _MARGIN_KEYS = ("phase_margin_deg", "ms", "gain_margin_up_db", "gain_margin_down_db",
                 "delay_margin_s", "noise_to_torque")
-_DESIGN_CACHE: dict = {}
 
 
 def _envelope_fn(arm, dt, eso, plant):
-    """jit(gains -> envelope_margins) on the analysis envelope, kept per setting."""
+    """(envelope, jit(gains -> envelope_margins)) on the analysis envelope, kept per setting."""
     import jax
 
     from ladrc_jax import margins as mg
+    from tuning.cache import memoised
 
-    key = (tuple(np.ravel(np.concatenate([np.ravel(np.asarray(x, float)) for x in arm]))),
-           float(dt), eso, plant)
-    if key not in _DESIGN_CACHE:
+    def build():
         env = mg.envelope(arm)
-        _DESIGN_CACHE.clear()
-        _DESIGN_CACHE[key] = (env, jax.jit(lambda g: mg.envelope_margins(g, env, dt, eso,
-                                                                          plant)))
-    return _DESIGN_CACHE[key]
+        return env, jax.jit(lambda g: mg.envelope_margins(g, env, dt, eso, plant))
+
+    arm = type(arm)(*(np.asarray(x, float) for x in arm))
+    return memoised("design envelope", (arm, float(dt), eso, plant), build)
 
 
 def design_summary(arm, gains, *, dt: float = 1e-3, options=None) -> dict:

@@ -1,23 +1,12 @@
 """Vectorised, sharded parameter sweeps of the closed loop, with the theorems' bounds.
 
 A sweep evaluates one octagon rollout per parameter point and reduces it on the fly (no
-trajectory is ever stored) to tracking metrics, the measured observer and tracking errors,
-the bounds of Theorems 1 and 2 and the predicted stability (``ladrc_jax.theory``).
-
-Axes
-----
-An axis is a name and a 1-D array of values. Names:
-
-- gains, tied over both joints or per joint: ``wc``, ``wo``, ``b0`` / ``wc1``, ``wc2``,
-  ``wo1``, ``wo2``, ``b01``, ``b02``; ratios applied after them: ``wo_wc`` (wo = ratio x wc,
-  both joints) and ``b0_ratio`` / ``b0_ratio1`` / ``b0_ratio2`` (b0_j = ratio x b_j, where
-  b_j = (M^-1)_jj of the scenario's plant at theta2 = 90 deg, ``B0_THETA2``);
-- scenario fields: ``payload`` (kg, added to the scenario's), ``noise`` / ``noise1`` /
-  ``noise2`` (measurement noise std, rad), ``u_max`` / ``u_max1`` / ``u_max2`` (N m);
-- ``dt``: the control period (s); each value gets its own reference and compilation.
-
-``mode="grid"`` takes the Cartesian product of the axes (array shape = axis lengths, in the
-given order); ``mode="list"`` zips axes of equal length into one ``point`` dimension.
+trajectory is ever stored; ``stats_reducer``, a reducer of ``ladrc_jax.run_loop``) to
+tracking metrics, the measured observer and tracking errors, the bounds of Theorems 1 and 2
+and the predicted stability (``ladrc_jax.theory``). Axes are described in
+``tuning.sweep_axes``, the result and its files in ``tuning.sweep_io``, its analysis in
+``tuning.sweep_analysis`` and figures in ``tuning.sweep_plots``; this module re-exports their
+public names, so ``from tuning import sweep as sw`` reaches all of them.
 
 Execution
 ---------
@@ -37,25 +26,13 @@ i.e. all processes' devices; each process fills only its addressable shards
 (``jax.make_array_from_callback``) and the results are gathered to every process with
 ``jax.experimental.multihost_utils.process_allgather``; write files from process 0 only
 (``jax.process_index() == 0``).
-
-Results
--------
-``SweepResult``: labelled arrays (``dims``, ``coords``, ``data`` with trailing dimensions
-named in ``extra_dims``, and ``attrs``), saved atomically by ``save_npz`` / ``save_csv``.
 """
 
 from __future__ import annotations
 
-import csv
-import hashlib
-import io
-import itertools
-import json
-import re
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import partial
-from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -64,233 +41,16 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import ladrc_jax as lj
 from ladrc_jax import theory
-from ladrc_jax.io import atomic_write, json_safe
-from ladrc_jax.loop import plant_arm
+from tuning import sweep_analysis, sweep_axes, sweep_io
+from tuning.cache import chunked_map, memoised
+from tuning.sweep_analysis import *  # noqa: F403 - re-exported (module docstring)
+from tuning.sweep_axes import *  # noqa: F403
+from tuning.sweep_axes import B0_THETA2, apply_point, as_axes, points_table
+from tuning.sweep_io import *  # noqa: F403
+from tuning.sweep_io import FIELDS, SweepResult
 
-GAIN_AXES = ("wc", "wo", "b0", "wc1", "wc2", "wo1", "wo2", "b01", "b02")
-RATIO_AXES = ("wo_wc", "b0_ratio", "b0_ratio1", "b0_ratio2")
-SCENARIO_AXES = ("payload", "noise", "noise1", "noise2", "u_max", "u_max1", "u_max2")
-AXES = GAIN_AXES + RATIO_AXES + SCENARIO_AXES + ("dt",)
-LOG_AXES = ("wc", "wo", "wc1", "wc2", "wo1", "wo2", "b0", "b01", "b02")
-B0_THETA2 = float(np.pi / 2)  # configuration at which b0_ratio refers to the true gain
-
-# trailing dimensions of every output field
-FIELDS = {
-    "rms_error_m": (), "max_error_m": (), "rms_joint_rad": (), "rms_torque_Nm": (),
-    "max_torque_Nm": (), "diverged": (), "diverged_time_s": (),
-    "sat_fraction": ("joint",),
-    "obs_err_max": ("joint", "component"), "obs_err_rms": ("joint", "component"),
-    "delta": ("joint",), "xi_sum0": ("joint",), "sigma": ("joint", "component"),
-    "track_err_max": ("joint", "component2"), "e_s0": ("joint",),
-    "lambda_paper": ("joint", "component2"), "lambda_steady": ("joint", "component2"),
-    "rho_linear": ("joint",), "rho_loop": (), "b_range": ("joint", "minmax"),
-    "wc_eff": ("joint",), "wo_eff": ("joint",), "b0_eff": ("joint",),
-}
-DIM_SIZES = {"joint": 2, "component": 3, "component2": 2, "minmax": 2}
-
-
-def field_shape(name: str) -> tuple:
-    """Trailing shape of output field ``name`` (e.g. (2, 3) for ``obs_err_max``)."""
-    return tuple(DIM_SIZES[d] for d in FIELDS[name])
-
-
-FIELD_DOCS = {
-    "rms_error_m": "RMS Cartesian error over the whole run (m); inf if diverged",
-    "max_error_m": "max Cartesian error (m); inf if diverged",
-    "rms_joint_rad": "RMS joint-angle error (rad); inf if diverged",
-    "rms_torque_Nm": "RMS applied torque (N m); inf if diverged",
-    "max_torque_Nm": "max |applied torque| (N m); inf if diverged",
-    "diverged": "1 if the rollout diverged",
-    "diverged_time_s": "time of divergence (s), nan if none",
-    "sat_fraction": "fraction of steps with the torque at its limit, per joint",
-    "obs_err_max": "max |xi tilde_i| for t >= steady_start (rad, rad/s, rad/s^2)",
-    "obs_err_rms": "RMS xi tilde_i for t >= steady_start",
-    "delta": "sup |df/dt| for t >= steady_start - 10/wo (rad/s^3)",
-    "xi_sum0": "|xi1(0)| + |xi2(0)| + |xi3(0)|",
-    "sigma": "Theorem 1 bound (eq. 38), i = 1, 2, 3",
-    "track_err_max": "max |e1|, |e2| = |q_r - q|, |qd_r - qd| for t >= steady_start",
-    "e_s0": "|e1(0)| + |e2(0)|",
-    "lambda_paper": "Theorem 2 bounds (eq. 55) as printed (k12 typo corrected)",
-    "lambda_steady": "tracking bounds implied by (46) for t >= steady_start, initial error"
-                     " included (theory.tracking_bound)",
-    "rho_linear": "worst-case linear spectral radius per joint (theory.stability_radius)",
-    "rho_loop": "max spectral radius of the nonlinear step Jacobian at reference samples",
-    "b_range": "min and max of the true input gain (M^-1)_jj over the theta2 samples",
-    "wc_eff": "controller bandwidth used (rad/s)", "wo_eff": "observer bandwidth used (rad/s)",
-    "b0_eff": "b0 used",
-}
-
-
-class Axis(NamedTuple):
-    """One sweep axis: ``name`` (see ``AXES``) and its 1-D ``values``."""
-
-    name: str
-    values: np.ndarray
-
-
-@dataclass
-class SweepResult:
-    """Labelled sweep output.
-
-    Attributes
-    ----------
-    dims : axis names of the point dimensions (grid: one per axis; list: ``("point",)``).
-    coords : {axis name: 1-D values}; for a list sweep every axis has the ``point`` length.
-    data : {field: array of shape ``shape + trailing``}, fields in ``FIELDS``.
-    extra_dims : {field: names of its trailing dimensions}.
-    attrs : JSON-serialisable configuration (arm, base gains, scenario, dt, eso, ...).
-    """
-
-    dims: tuple
-    coords: dict
-    data: dict
-    extra_dims: dict
-    attrs: dict = field(default_factory=dict)
-
-    @property
-    def shape(self) -> tuple:
-        """Shape of the point dimensions."""
-        return next(iter(self.data.values())).shape[: len(self.dims)]
-
-    def points(self) -> dict:
-        """{axis: (n_points,) value of that axis at every point}, row-major over ``dims``."""
-        if self.dims == ("point",):
-            return {k: np.asarray(v) for k, v in self.coords.items()}
-        mesh = np.meshgrid(*[self.coords[d] for d in self.dims], indexing="ij")
-        return {d: m.reshape(-1) for d, m in zip(self.dims, mesh, strict=True)}
-
-
-# ----------------------------------------------------------------------------------------
-# axis parsing
-
-
-def axis_spacing(name: str) -> str:
-    """"log" for bandwidths and b0 (positive, spanning decades), "lin" otherwise."""
-    return "log" if name in LOG_AXES else "lin"
-
-
-def _check_axis_values(name: str, values: np.ndarray) -> None:
-    if name not in AXES:
-        raise ValueError(f"axis name={name!r} is not allowed; choose one of {list(AXES)}")
-    if values.ndim != 1 or values.size == 0:
-        raise ValueError(f"axis {name}: values must be a non-empty 1-D list")
-    if not np.all(np.isfinite(values)) and not name.startswith("u_max"):
-        raise ValueError(f"axis {name}={values.tolist()} is out of range; allowed finite values")
-    positive = GAIN_AXES + RATIO_AXES + ("dt", "u_max", "u_max1", "u_max2")
-    if name in positive and np.any(values <= 0):
-        raise ValueError(f"axis {name}={values[values <= 0].tolist()} is out of range;"
-                         " allowed (0, inf)")
-    if name in ("payload", "noise", "noise1", "noise2") and np.any(values < 0):
-        raise ValueError(f"axis {name}={values[values < 0].tolist()} is out of range;"
-                         " allowed [0, inf)")
-    if name == "dt" and np.any(values > 0.05):
-        raise ValueError(f"axis dt={values[values > 0.05].tolist()} is out of range;"
-                         " allowed (0, 0.05]")
-
-
-def parse_axis(spec: str) -> Axis:
-    """Parse ``NAME=LO:HI:N`` (N points, log-spaced for bandwidths and b0, linear otherwise;
-    prefix the range with ``lin:`` or ``log:`` to choose) or ``NAME=V1,V2,...``.
-
-    Examples: ``wo=50:1500:64``, ``wc1=5:200:32``, ``payload=0:1.5:4``, ``dt=0.0005,0.001``,
-    ``wo=lin:100:1000:10``.
-    """
-    if "=" not in spec:
-        raise ValueError(f"grid spec {spec!r} is not allowed; expected NAME=LO:HI:N or"
-                         " NAME=V1,V2,...")
-    name, rhs = (s.strip() for s in spec.split("=", 1))
-    if name not in AXES:
-        raise ValueError(f"grid name={name!r} is not allowed; choose one of {list(AXES)}")
-    spacing = axis_spacing(name)
-    m = re.fullmatch(r"(?:(lin|log):)?([^:,]+):([^:,]+):([^:,]+)", rhs)
-    try:
-        if m:
-            spacing = m.group(1) or spacing
-            lo, hi, n = float(m.group(2)), float(m.group(3)), m.group(4)
-            if not n.isdigit() or int(n) < 1:
-                raise ValueError(f"grid {name}: N={n!r} is not allowed; allowed integer >= 1")
-            n = int(n)
-            if spacing == "log":
-                if lo <= 0 or hi <= 0:
-                    raise ValueError(f"grid {name}: log spacing needs LO, HI > 0, got {rhs!r}")
-                values = np.geomspace(lo, hi, n)
-            else:
-                values = np.linspace(lo, hi, n)
-        else:
-            values = np.array([float(v) for v in rhs.split(",")])
-    except ValueError as exc:
-        if str(exc).startswith("grid"):
-            raise
-        raise ValueError(f"grid spec {spec!r} is not allowed; expected NAME=LO:HI:N or"
-                         " NAME=V1,V2,... with numbers") from None
-    _check_axis_values(name, values)
-    return Axis(name, values)
-
-
-def _as_axes(axes) -> list[Axis]:
-    if isinstance(axes, dict):
-        axes = [Axis(k, v) for k, v in axes.items()]
-    out = []
-    for a in axes:
-        a = parse_axis(a) if isinstance(a, str) else Axis(a[0], np.asarray(a[1], float))
-        _check_axis_values(a.name, a.values)
-        out.append(a)
-    names = [a.name for a in out]
-    if len(set(names)) != len(names):
-        raise ValueError(f"axes {names} are not allowed; each axis name may appear once")
-    for tied, pair in (("wc", ("wc1", "wc2")), ("wo", ("wo1", "wo2")), ("b0", ("b01", "b02")),
-                       ("noise", ("noise1", "noise2")), ("u_max", ("u_max1", "u_max2")),
-                       ("b0_ratio", ("b0_ratio1", "b0_ratio2"))):
-        if tied in names and any(p in names for p in pair):
-            raise ValueError(f"axes {tied} and {'/'.join(pair)} are not allowed together")
-    if "wo_wc" in names and any(n in names for n in ("wo", "wo1", "wo2")):
-        raise ValueError("axes wo_wc and wo are not allowed together (wo = wo_wc x wc)")
-    if any(n.startswith("b0_ratio") for n in names) and any(n in names
-                                                            for n in ("b0", "b01", "b02")):
-        raise ValueError("axes b0_ratio and b0 are not allowed together")
-    return out
-
-
-# ----------------------------------------------------------------------------------------
-# one point: parameters, then a reducing rollout
-
-
-def _set(x, j, v):
-    x = jnp.asarray(x)
-    return x.at[j].set(v) if j is not None else jnp.broadcast_to(v, x.shape).astype(x.dtype)
-
-
-def apply_point(arm, gains: lj.LADRCGains, scen: lj.Scenario, values: dict):
-    """Gains and scenario of one point: ``values`` {axis: scalar} override the base ones.
-
-    Absolute gains first, then ``wo_wc`` and ``b0_ratio*`` (relative to the result).
-    """
-    wc, wo, b0 = (jnp.asarray(x) for x in (gains.wc, gains.wo, gains.b0))
-    s = scen
-    for name, v in values.items():
-        base, j = (name[:-1], int(name[-1]) - 1) if name[-1] in "12" else (name, None)
-        if base == "wc":
-            wc = _set(wc, j, v)
-        elif base == "wo":
-            wo = _set(wo, j, v)
-        elif base == "b0":
-            b0 = _set(b0, j, v)
-        elif base == "payload":
-            s = s._replace(payload=s.payload + v)
-        elif base == "noise":
-            s = s._replace(noise_std=_set(s.noise_std, j, v))
-        elif base == "u_max":
-            s = s._replace(u_max=_set(s.u_max, j, v))
-    if "wo_wc" in values:
-        wo = values["wo_wc"] * wc
-    ratio_names = [n for n in values if n.startswith("b0_ratio")]
-    if ratio_names:
-        b_true = theory.true_input_gains(plant_arm(arm, s), (B0_THETA2,))[0]
-        for name in ratio_names:
-            j = None if name == "b0_ratio" else int(name[-1]) - 1
-            b0 = _set(b0, j, (values[name] * b_true) if j is None else values[name] * b_true[j])
-    return gains._replace(wc=wc, wo=wo, b0=b0), s
-
+__all__ = (["sweep", "stats_reducer"] + sweep_axes.__all__ + sweep_io.__all__
+           + sweep_analysis.__all__)
 
 @dataclass(frozen=True)
 class _Static:
@@ -379,7 +139,7 @@ def _point_fns(arm, base_gains, ref, scen, names, cfg: _Static):
 
     def linear(vec):
         gains, s = setup(vec)
-        b = theory.true_input_gains(plant_arm(arm, s), jnp.asarray(cfg.theta2, ref.q.dtype))
+        b = theory.true_input_gains(lj.plant_arm(arm, s), jnp.asarray(cfg.theta2, ref.q.dtype))
 
         def mat(wc, wo, b0, bj):
             return theory.linear_closed_loop(wc, wo, b0, bj, cfg.dt, opts.eso, gains.alpha,
@@ -399,30 +159,6 @@ def _point_fns(arm, base_gains, ref, scen, names, cfg: _Static):
     return (stats, linear, loop) if cfg.jacobian_samples else (stats, linear)
 
 
-# ----------------------------------------------------------------------------------------
-# driver
-
-
-def _points_table(axes: list[Axis], mode: str):
-    if mode == "grid":
-        grids = np.meshgrid(*[a.values for a in axes], indexing="ij")
-        table = np.stack([g.reshape(-1) for g in grids], axis=-1)
-        dims = tuple(a.name for a in axes)
-        coords = {a.name: np.asarray(a.values) for a in axes}
-        shape = tuple(len(a.values) for a in axes)
-    elif mode == "list":
-        lens = {len(a.values) for a in axes}
-        if len(lens) != 1:
-            raise ValueError(f"mode='list' needs axes of one length, got "
-                             f"{ {a.name: len(a.values) for a in axes} }")
-        table = np.stack([a.values for a in axes], axis=-1)
-        dims, shape = ("point",), (table.shape[0],)
-        coords = {a.name: np.asarray(a.values) for a in axes}
-    else:
-        raise ValueError(f"mode={mode!r} is not allowed; choose 'grid' or 'list'")
-    return table, dims, coords, shape
-
-
 def _to_host(x) -> np.ndarray:
     if jax.process_count() > 1:
         from jax.experimental import multihost_utils
@@ -431,55 +167,30 @@ def _to_host(x) -> np.ndarray:
     return np.asarray(x)
 
 
-_COMPILED: dict = {}  # content key -> jitted point functions (a few entries)
-
-
-def _digest(tree) -> str:
-    """A key for the values of a pytree of arrays (dtypes, shapes and bytes)."""
-    h = hashlib.sha1()
-    for leaf in jax.tree_util.tree_leaves(tree):
-        if jnp.issubdtype(getattr(leaf, "dtype", None), jax.dtypes.prng_key):
-            leaf = jax.random.key_data(leaf)  # typed PRNG keys have no numpy form
-        a = np.asarray(leaf)
-        h.update(f"{a.dtype}{a.shape}".encode())
-        h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()
-
-
 def _compiled_fns(arm, gains, ref, scen, names: tuple, cfg: _Static, sharding) -> list:
     """``jit(vmap)`` of ``_point_fns``, the points sharded. The functions close over the
     context (arm, gains, reference, scenario), which XLA then folds as constants the same way
     on any device count (bit-identical results); they are kept across calls keyed on the
-    context's values, so a second sweep with the same context does not compile again."""
-    key = (_digest((arm, gains, ref, scen)), names, cfg, sharding)
-    if key not in _COMPILED:
-        if len(_COMPILED) >= 8:
-            _COMPILED.clear()
-        _COMPILED[key] = [jax.jit(jax.vmap(f), in_shardings=sharding, out_shardings=sharding)
-                          for f in _point_fns(arm, gains, ref, scen, list(names), cfg)]
-    return _COMPILED[key]
+    context's values (``tuning.cache``), so a second sweep with the same context does not
+    compile again."""
+    def build():
+        return [jax.jit(jax.vmap(f), in_shardings=sharding, out_shardings=sharding)
+                for f in _point_fns(arm, gains, ref, scen, list(names), cfg)]
+
+    return memoised("sweep", (arm, gains, ref, scen, names, cfg, sharding), build)
 
 
 def _evaluate(fns, table: np.ndarray, sharding, chunk: int, bar) -> dict:
     """Run every function in ``fns`` (jit(vmap)) over the rows of ``table`` in padded
-    chunks; their output dicts are merged."""
-    n = table.shape[0]
-    parts: dict[str, list] = {}
-    dtype = jnp.result_type(float)
-    for lo in range(0, n, chunk):
-        rows = table[lo:lo + chunk]
-        m = rows.shape[0]
-        if m < chunk:  # pad with the last row (valid values), dropped afterwards
-            rows = np.concatenate([rows, np.repeat(rows[-1:], chunk - m, axis=0)])
-        host = np.asarray(rows, dtype=dtype)
-        arr = jax.make_array_from_callback(host.shape, sharding, lambda idx, h=host: h[idx])
-        for fn in fns:
-            out = fn(arr)
-            for k, v in out.items():
-                parts.setdefault(k, []).append(_to_host(v)[:m])
-        if bar is not None:
-            bar.update(m)
-    out = {k: np.concatenate(v) for k, v in parts.items()}
+    chunks (``chunked_map``); their output dicts are merged."""
+    def put(host):
+        return jax.make_array_from_callback(host.shape, sharding, lambda idx: host[idx])
+
+    def run(arr):
+        return {k: _to_host(v) for fn in fns for k, v in fn(arr).items()}
+
+    host = np.asarray(table, dtype=jnp.result_type(float))
+    out = chunked_map(run, host, chunk, put, None if bar is None else bar.update)
     if "A_linear" in out:  # (n, theta, joint, 5, 5) -> worst case over theta, per joint
         out["rho_linear"] = _host_radius(out.pop("A_linear")).max(axis=1)
     if "J_loop" in out:  # (n, samples, 12, 12) -> max over samples
@@ -557,10 +268,10 @@ def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
     options = lj.LoopOptions(integrator, substeps, eso, float(diverge_threshold))
     if not (isinstance(chunk_size, int) and chunk_size >= 1):
         raise ValueError(f"chunk_size={chunk_size!r} is out of range; allowed integers >= 1")
-    axes = _as_axes(axes)
+    axes = as_axes(axes)
     if not axes:
         raise ValueError("axes=[] is not allowed; give at least one axis")
-    table, dims, coords, shape = _points_table(axes, mode)
+    table, dims, coords, shape = points_table(axes, mode)
     names = [a.name for a in axes]
     devs = list(jax.devices() if devices is None else devices)
     mesh = Mesh(np.array(devs), ("points",))
@@ -609,223 +320,3 @@ def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
                  noise_std=np.asarray(scen.noise_std).tolist(),
                  u_max=[float(x) for x in np.asarray(scen.u_max)])
     return SweepResult(dims, coords, data, {k: FIELDS[k] for k in FIELDS}, attrs)
-
-
-# ----------------------------------------------------------------------------------------
-# files
-
-
-def save_npz(result: SweepResult, path) -> Any:
-    """Write the result as one ``.npz`` atomically: ``data/<field>``, ``coord/<axis>`` and a
-    JSON ``meta`` entry (dims, extra_dims, attrs). ``load_npz`` reads it back."""
-    meta = json.dumps(json_safe(dict(dims=list(result.dims), extra_dims=result.extra_dims,
-                                     attrs=result.attrs)))
-    arrays = {f"data/{k}": v for k, v in result.data.items()}
-    arrays.update({f"coord/{k}": np.asarray(v) for k, v in result.coords.items()})
-    arrays["meta"] = np.array(meta)
-
-    def write(f):
-        np.savez(f, **arrays)
-
-    return atomic_write(path, write, mode="wb")
-
-
-def load_npz(path) -> SweepResult:
-    """Read a file written by ``save_npz``."""
-    with np.load(path) as z:
-        meta = json.loads(str(z["meta"]))
-        data = {k[5:]: z[k] for k in z.files if k.startswith("data/")}
-        coords = {k[6:]: z[k] for k in z.files if k.startswith("coord/")}
-    return SweepResult(tuple(meta["dims"]), coords, data,
-                       {k: tuple(v) for k, v in meta["extra_dims"].items()}, meta["attrs"])
-
-
-def _column_names(name: str, trailing: tuple, shape: tuple) -> list[str]:
-    if not trailing:
-        return [name]
-    labels = []
-    for idx in itertools.product(*[range(s) for s in shape]):
-        parts = []
-        for d, i in zip(trailing, idx, strict=True):
-            parts.append(f"j{i + 1}" if d == "joint" else f"i{i + 1}" if d.startswith(
-                "component") else f"{d}{i}")
-        labels.append(name + "_" + "_".join(parts))
-    return labels
-
-
-def csv_text(result: SweepResult) -> str:
-    """The result as CSV text: one row per point, axis columns then every field flattened
-    (``obs_err_max_j2_i3`` = joint 2, component 3)."""
-    pts = result.points()
-    n = int(np.prod(result.shape))
-    cols, header = [], []
-    for k, v in pts.items():
-        header.append(k)
-        cols.append(np.asarray(v, float).reshape(n, 1))
-    for k, v in result.data.items():
-        trailing = result.extra_dims.get(k, ())
-        flat = np.asarray(v, float).reshape(n, -1)
-        header += _column_names(k, tuple(trailing), v.shape[len(result.dims):])
-        cols.append(flat)
-    table = np.concatenate(cols, axis=1)
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for row in table:
-        w.writerow([repr(float(x)) if np.isfinite(x) else ("nan" if np.isnan(x) else
-                                                           ("inf" if x > 0 else "-inf"))
-                    for x in row])
-    return buf.getvalue()
-
-
-def save_csv(result: SweepResult, path) -> Any:
-    """Write ``csv_text(result)`` atomically."""
-    text = csv_text(result)
-    return atomic_write(path, lambda f: f.write(text))
-
-
-# ----------------------------------------------------------------------------------------
-# analysis of a result: slopes, monotonicity and its failures, boundary agreement
-
-REGIME = ("ZOH observer (eso='zoh'), nominal scenario (no noise, pulses or saturation), "
-          "b0/b in [0.8, 1.25] at every theta2 the path visits, float64, t >= steady_start, "
-          "wo T <= 0.6 (the ZOH observer sees f one sample late, adding about delta T to "
-          "|xi3|, which reaches the 3 delta / wo of eq. 38 as wo T -> 1)")
-CAUSES = ("diverged", "saturation", "noise", "Euler discretisation", "b0 mismatch",
-          "observer too slow", "sampling (wo T > 1)", "near stability boundary",
-          "float32 round-off", "unexplained")
-
-
-def loglog_slope(x, y) -> float:
-    """Least-squares slope of log y against log x over the finite, positive entries."""
-    x, y = np.asarray(x, float), np.asarray(y, float)
-    ok = np.isfinite(x) & np.isfinite(y) & (x > 0) & (y > 0)
-    if ok.sum() < 2:
-        return float("nan")
-    return float(np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)[0])
-
-
-def increases(values: np.ndarray, axis: int, rtol: float = 1e-9) -> np.ndarray:
-    """Bool array, one shorter along ``axis``: True where ``values`` grows from one grid cell
-    to the next (by more than ``rtol`` relative; inf to inf does not count)."""
-    v = np.asarray(values, float)
-    a = np.take(v, np.arange(v.shape[axis] - 1), axis=axis)
-    b = np.take(v, np.arange(1, v.shape[axis]), axis=axis)
-    with np.errstate(invalid="ignore"):
-        return (b > a * (1 + rtol)) & np.isfinite(b)
-
-
-def _pair(mask_field: np.ndarray, axis: int) -> np.ndarray:
-    """Combine a per-cell mask with the next cell's along ``axis`` (either is True)."""
-    n = mask_field.shape[axis]
-    return (np.take(mask_field, np.arange(n - 1), axis=axis)
-            | np.take(mask_field, np.arange(1, n), axis=axis))
-
-
-def attribute(result: SweepResult, axis: int, field_values=None) -> dict:
-    """Locate where an error grows along ``axis`` and attribute each such cell pair.
-
-    ``field_values`` defaults to ``rms_error_m``. Each failing pair gets the first cause of
-    ``CAUSES`` whose condition holds in either cell: a diverged run; any step at the torque
-    limit; measurement noise; an Euler observer; b0/b outside [0.8, 1.25]; wo < 5 wc;
-    wo T > 1; a linear loop whose slowest decay rate -log(rho) is less than half the designed
-    min(wc, wo) T; float32 arithmetic; otherwise "unexplained".
-
-    Returns
-    -------
-    {"fails": bool array (one shorter along axis), "cause": str array (same shape, "" where
-    monotone), "counts": {cause: n}, "monotone_fraction": float over finite pairs}.
-    """
-    d = result.data
-    v = d["rms_error_m"] if field_values is None else np.asarray(field_values)
-    fails = increases(v, axis)
-    noise = float(np.max(np.asarray(result.attrs.get("noise_std", 0.0))))
-    b0 = d["b0_eff"]
-    lo, hi = d["b_range"][..., 0], d["b_range"][..., 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mismatch = np.any((b0 / hi < 0.8) | (b0 / lo > 1.25), axis=-1)
-    noise_cell = np.full(v.shape, noise > 0)
-    for name in ("noise", "noise1", "noise2"):
-        if name in result.coords:
-            noise_cell = noise_cell | (_grid_coord(result, name) > 0)
-    euler = result.attrs.get("eso", "zoh") != "zoh"
-    dt = _grid_coord(result, "dt") if "dt" in result.coords else np.full(v.shape,
-                                                                            result.attrs["dt"])
-    design = np.min(np.minimum(d["wc_eff"], d["wo_eff"]), axis=-1) * dt
-    with np.errstate(divide="ignore"):
-        decay = -np.log(np.max(d["rho_linear"], axis=-1))
-    conds = [
-        ("diverged", d["diverged"] > 0.5),
-        ("saturation", np.any(d["sat_fraction"] > 0, axis=-1)),
-        ("noise", noise_cell),
-        ("Euler discretisation", np.full(v.shape, euler)),
-        ("b0 mismatch", mismatch),
-        ("observer too slow", np.any(d["wo_eff"] < 5 * d["wc_eff"], axis=-1)),
-        ("sampling (wo T > 1)", np.any(d["wo_eff"] * dt[..., None] > 1, axis=-1)),
-        ("near stability boundary", decay < 0.5 * design),
-        ("float32 round-off", np.full(v.shape, result.attrs.get("dtype") == "float32")),
-    ]
-    cause = np.full(fails.shape, "", dtype=object)
-    todo = fails.copy()
-    for name, c in conds:
-        hit = todo & _pair(np.asarray(c, bool), axis)
-        cause[hit] = name
-        todo &= ~hit
-    cause[todo] = "unexplained"
-    finite = _pair(~np.isfinite(np.asarray(v, float)), axis)
-    counts = {c: int(np.sum(cause == c)) for c in CAUSES if np.any(cause == c)}
-    valid = ~finite
-    frac = float(1 - fails[valid].mean()) if valid.any() else float("nan")
-    return {"fails": fails, "cause": cause.astype(str), "counts": counts,
-            "monotone_fraction": frac}
-
-
-def _grid_coord(result: SweepResult, name: str) -> np.ndarray:
-    """The coordinate ``name`` broadcast to the point shape."""
-    if result.dims == ("point",):
-        return np.asarray(result.coords[name])
-    k = result.dims.index(name)
-    shape = [1] * len(result.dims)
-    shape[k] = -1
-    return np.broadcast_to(np.asarray(result.coords[name]).reshape(shape), result.shape)
-
-
-def boundary_agreement(predicted_unstable: np.ndarray, diverged: np.ndarray) -> dict:
-    """Agreement of a predicted stability map with observed divergence on a 2-D grid.
-
-    Cells adjacent (4-neighbourhood) to a change of the prediction are excluded.
-
-    Returns
-    -------
-    {"agreement": fraction of agreeing non-adjacent cells, "n_cells": their number,
-    "agreement_all": over all cells, "adjacent": bool mask}.
-    """
-    p = np.asarray(predicted_unstable, bool)
-    dv = np.asarray(diverged, bool)
-    adj = np.zeros_like(p)
-    for ax in range(p.ndim):
-        ch = np.diff(p.astype(int), axis=ax) != 0
-        lo = [slice(None)] * p.ndim
-        hi = [slice(None)] * p.ndim
-        lo[ax], hi[ax] = slice(0, -1), slice(1, None)
-        adj[tuple(lo)] |= ch
-        adj[tuple(hi)] |= ch
-    keep = ~adj
-    return {"agreement": float(np.mean((p == dv)[keep])) if keep.any() else float("nan"),
-            "n_cells": int(keep.sum()), "agreement_all": float(np.mean(p == dv)),
-            "adjacent": adj}
-
-
-def theorem1_check(result: SweepResult) -> dict:
-    """Fraction of non-diverged points whose measured steady observer errors lie below the
-    Theorem 1 bound, per joint and component (2, 3), and overall (all six at once)."""
-    d = result.data
-    ok = d["diverged"] < 0.5
-    below = d["obs_err_max"] <= d["sigma"]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = np.where(ok[..., None, None], d["obs_err_max"] / d["sigma"], np.nan)
-    return {"below_fraction": below[ok].mean(axis=0) if ok.any() else np.full((2, 3), np.nan),
-            "all_below_fraction": float(below.all(axis=(-2, -1))[ok].mean()) if ok.any()
-            else float("nan"),
-            "max_ratio": np.nanmax(ratio.reshape(-1, 2, 3), axis=0) if ok.any()
-            else np.full((2, 3), np.nan)}
