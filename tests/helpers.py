@@ -1,5 +1,12 @@
-"""Shared test fixtures: a short octagon plan keeps rollouts quick."""
+"""Shared test plans: short octagons keep rollouts quick.
+
+``SHORT_PLAN`` (2.7 s) for single rollouts; ``TUNING_SHORT_PLAN`` (1.1 s, the tuning plan's
+shape) for objectives evaluated many times; ``SWEEP_PLAN`` (3.4 s: the 1 s approach leaves
+the observer's steady window of the theorems) for sweeps.
+"""
 
 import ladrc_jax as lj
 
 SHORT_PLAN = lj.OctagonPlan(approach_time=0.3, segment_time=0.3, hold_time=0.0)
+TUNING_SHORT_PLAN = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
+SWEEP_PLAN = lj.OctagonPlan(approach_time=1.0, segment_time=0.3, hold_time=0.0)

@@ -3,6 +3,7 @@
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import TUNING_SHORT_PLAN
 
 import ladrc_jax as lj
 from tuning.baselines import evaluate, grid_points, grid_search, random_search
@@ -67,7 +68,7 @@ def test_unstable_candidates_are_discarded_before_any_rollout():
 
 
 def test_gradient_beats_random_search_at_equal_budget_on_the_rollout_objective():
-    plan = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
+    plan = TUNING_SHORT_PLAN
     obj = make_objective(scenarios=("nominal@0.5",), plan=plan,
                          config=ObjectiveConfig(loop=lj.LoopOptions(integrator="euler")))
     p, lim = parameterization(LAD), stability_limit(obj)

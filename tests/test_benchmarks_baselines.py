@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import SHORT_PLAN as PLAN
 
 import ladrc_jax as lj
 
@@ -17,7 +18,6 @@ _spec = importlib.util.spec_from_file_location("ladrc_benchmark_baselines", _PAT
 bl = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(bl)
 
-PLAN = lj.OctagonPlan(approach_time=0.3, segment_time=0.3, hold_time=0.0)
 ARM = lj.ArmParams()
 LADRC, _ = lj.paper_gains("simulation")
 

@@ -3,6 +3,7 @@
 import jax
 import numpy as np
 import pytest
+from helpers import TUNING_SHORT_PLAN as PLAN
 
 import ladrc_jax as lj
 from ladrc_jax import margins as mg
@@ -11,7 +12,6 @@ from tuning.fit import fit
 from tuning.objective import ObjectiveConfig, make_objective
 from tuning.parameterization import parameterization
 
-PLAN = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
 LAD, PID = lj.paper_gains("simulation")
 
 

@@ -70,7 +70,10 @@ def test_pid_integrator_clamps_while_saturated():
 
 def test_make_controller_dispatches_on_gains_type():
     lad, pid = lj.paper_gains()
-    assert make_controller(lad, 1e-3).step.__qualname__.startswith("ladrc")
-    assert make_controller(pid, 1e-3).step.__qualname__.startswith("pid")
+    y0 = jnp.array([0.1, -0.2])
+    _, lad_state = make_controller(lad, 1e-3).init(lad, y0)
+    _, pid_state = make_controller(pid, 1e-3).init(pid, y0)
+    assert isinstance(lad_state, lj.LADRCState) and isinstance(pid_state, lj.PIDState)
+    np.testing.assert_allclose(lad_state.z[:, 0], y0)  # the observer starts at the sample
     with pytest.raises(TypeError, match="LADRCGains or PIDGains"):
         make_controller((1.0, 2.0), 1e-3)

@@ -7,13 +7,13 @@ import sys
 import jax
 import numpy as np
 import pytest
+from helpers import SHORT_PLAN as SHORT
 
 import ladrc_jax as lj
 from ladrc_jax import export as ex
 from ladrc_jax import margins as mg
 from ladrc_jax.io import json_safe
 
-SHORT = lj.OctagonPlan(approach_time=0.3, segment_time=0.3, hold_time=0.0)
 ARM = lj.ArmParams()
 DT = 1e-3
 LAD, PID = lj.paper_gains("simulation")

@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
+from helpers import TUNING_SHORT_PLAN as PLAN
 
 import ladrc_jax as lj
 from tuning.fit import (
@@ -13,6 +14,7 @@ from tuning.fit import (
     choose_mode,
     default_optimizer,
     fit,
+    gradient_cost,
     measure_costs,
     rollouts_to_reach,
 )
@@ -20,7 +22,6 @@ from tuning.objective import CustomObjective, ObjectiveConfig, make_objective
 from tuning.parameterization import StabilityLimit, parameterization, stability_limit
 from tuning.pareto import pareto_front
 
-PLAN = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
 LAD, PID = lj.paper_gains("simulation")
 
 
@@ -35,14 +36,24 @@ def problem():
 def test_forward_and_reverse_gradients_agree_with_finite_differences(problem):
     obj, p, lim = problem
     theta = p.from_gains(LAD)
-    costs = measure_costs(obj, p, theta, limit=lim)
-    assert costs["value"] > 0 and all(costs["rollouts_per_grad"][m] > 0
-                                      for m in ("forward", "reverse"))
+    measure_costs(obj, p, theta, limit=lim)  # compiles the value program used below
+    # the documented gradient costs: forward S x (1 + free gains), reverse 4 S rollouts
+    assert gradient_cost("forward", 6, 1) == 7 and gradient_cost("reverse", 6, 3) == 12
     w = jax.tree_util.tree_map(lambda x: jnp.full(1, x), obj.weights)
     th = jnp.asarray(theta)[None]
     vf, gf, rf = _compile_eval(obj, p, "forward", lim)(th, w)
     vr, gr, rr = _compile_eval(obj, p, "reverse", lim)(th, w)
-    np.testing.assert_allclose(float(vf[0]), float(vr[0]), rtol=1e-12)
+    # the value, recomputed in NumPy from the scenario's full trajectory (module docstring of
+    # tuning.objective: tracking, increment and saturation terms at their default scales)
+    out = obj.simulate(p.to_gains(jnp.asarray(theta)), 0)
+    e2 = np.sum((np.asarray(out.x) - np.asarray(out.x_ref)) ** 2, axis=1)
+    u = np.asarray(out.u)
+    du2 = np.r_[0.0, np.sum(np.diff(u, axis=0) ** 2, axis=1)]
+    umax = np.asarray(obj.scenario(0).u_max)
+    over = np.sum(np.maximum(np.abs(u) / umax - 0.8, 0.0) ** 2, axis=1) / 0.2**2
+    j = np.mean(e2) / 1e-4**2 + np.mean(du2) / 0.1**2 + np.mean(over)
+    np.testing.assert_allclose(float(vf[0]), j, rtol=1e-9)
+    np.testing.assert_allclose(float(vr[0]), j, rtol=1e-9)
     np.testing.assert_allclose(np.asarray(gf), np.asarray(gr), rtol=1e-8, atol=1e-8)
     assert float(rf[0]) == float(rr[0]) and 0 < float(rf[0]) < 1
     # central differences on two coordinates (log wc[0], log b0[1])

@@ -10,7 +10,9 @@ from ladrc_jax.io import atomic_write, json_safe, write_json
 def test_write_json_is_strict_and_atomic(tmp_path):
     p = write_json(tmp_path / "a" / "m.json", {"x": math.inf, "y": [1.0, math.nan], "z": 2})
     assert json.loads(p.read_text()) == {"x": None, "y": [1.0, None], "z": 2}
-    assert oct(os.stat(p).st_mode & 0o777) != oct(0o600)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert os.stat(p).st_mode & 0o777 == 0o666 & ~umask  # as open() would, not mkstemp's 0600
     assert [f.name for f in p.parent.iterdir()] == ["m.json"]
 
 

@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import TUNING_SHORT_PLAN as PLAN
 
 import ladrc_jax as lj
 from tuning.objective import (
@@ -19,7 +20,6 @@ from tuning.objective import (
     parse_spec,
 )
 
-PLAN = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
 CFG = ObjectiveConfig(loop=lj.LoopOptions(integrator="euler"))
 
 

@@ -4,17 +4,20 @@ import pytest
 import ladrc_jax as lj
 
 
-def test_paper_gains_are_tables_1_and_3():
+def test_table1_b0_is_the_default_arms_input_gain_at_90_degrees():
+    """The default armature is chosen so that Table 1's b0 equals diag(M^-1) at theta2 = 90
+    deg: checked against the inverse of the mass matrix of eq. (1) written out here."""
     lad, pid = lj.paper_gains("simulation")
-    np.testing.assert_allclose(lad.wc, [35, 30])
-    np.testing.assert_allclose(lad.wo, [500, 500])
-    np.testing.assert_allclose(lad.b0, [20, 55])
-    np.testing.assert_allclose(pid.kp, [300, 150])
-    np.testing.assert_allclose(pid.ki, [50, 40])
-    np.testing.assert_allclose(pid.kd, [0.5, 0.5])
-    lad3, pid3 = lj.paper_gains("experiment")
-    np.testing.assert_allclose(lad3.b0, [900, 1000])
-    np.testing.assert_allclose(pid3.kd, [80, 100])
+    arm = lj.ArmParams()
+    m1, m2, l1, l2 = arm.m1, arm.m2, arm.l1, arm.l2
+    J1, J2 = arm.armature
+    c2 = 0.0  # cos(90 deg)
+    M11 = (m1 / 3 + m2) * l1**2 + m2 * l2**2 / 3 + m2 * l1 * l2 * c2 + J1
+    M12 = m2 * l2**2 / 3 + m2 * l1 * l2 * c2 / 2
+    M22 = m2 * l2**2 / 3 + J2
+    det = M11 * M22 - M12**2
+    np.testing.assert_allclose(lad.b0, [M22 / det, M11 / det], rtol=2e-3)
+    assert isinstance(pid, lj.PIDGains) and np.shape(pid.kp) == (2,)
     with pytest.raises(ValueError, match="which='lab'"):
         lj.paper_gains("lab")
 

@@ -7,13 +7,13 @@ import textwrap
 
 import numpy as np
 import pytest
+from helpers import SWEEP_PLAN as SHORT
 
 import ladrc_jax as lj
 from ladrc_jax import theory as th
 from tuning import sweep as sw
 
 # approach at the default 1 s: a faster approach makes the singular start violent
-SHORT = lj.OctagonPlan(approach_time=1.0, segment_time=0.3, hold_time=0.0)
 KW = dict(plan=SHORT, chunk_size=64, progress=False)
 
 

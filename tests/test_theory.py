@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import SHORT_PLAN as SHORT
 
 import ladrc_jax as lj
 from ladrc_jax import theory as th
@@ -11,19 +12,35 @@ from ladrc_jax.controllers import ladrc
 from ladrc_jax.loop import PlantState, integrate
 
 BARE = lj.ArmParams(armature=(0.0, 0.0))
-SHORT = lj.OctagonPlan(approach_time=0.3, segment_time=0.3, hold_time=0.0)
 
 
 # ---------------------------------------------------------------- linear loop
 # numbers: docs/model.md, "Stability of the linear loop" (joint 2 of the bare arm, Table 1 gains)
 
 
-def test_continuous_bare_joint2_unstable_poles():
-    ev = np.asarray(th.closed_loop_eigenvalues(30.0, 500.0, 55.0, 525.0))
-    top = ev[np.argmax(ev.real)]
-    assert top.real == pytest.approx(63.0, abs=1.0)
-    assert abs(top.imag) == pytest.approx(985.0, abs=2.0)
-    assert float(th.spectral_abscissa(30.0, 500.0, 55.0, 525.0)) > 0
+def _continuous_loop(wc, wo, b0, b):
+    """The continuous loop written out (state q, qd, z1, z2, z3; reference 0): plant
+    q'' = b u, LESO (22) with gains (3 wo, 3 wo^2, wo^3), law (23)."""
+    k = np.array([0.0, 0.0, -wc**2, -2 * wc, -1.0]) / b0  # u = k . x
+    A = np.zeros((5, 5))
+    A[0, 1] = 1.0
+    A[1] = b * k
+    A[2, [0, 2, 3]] = 3 * wo, -3 * wo, 1.0
+    A[3] = b0 * k
+    A[3, [0, 2, 4]] += 3 * wo**2, -3 * wo**2, 1.0
+    A[4, [0, 2]] = wo**3, -(wo**3)
+    return A
+
+
+@pytest.mark.parametrize("b", [525.0, 55.0, 20.0])
+def test_continuous_eigenvalues_match_the_written_out_loop(b):
+    ev = np.sort_complex(np.asarray(th.closed_loop_eigenvalues(30.0, 500.0, 55.0, b)))
+    ref = np.sort_complex(np.linalg.eigvals(_continuous_loop(30.0, 500.0, 55.0, b)))
+    np.testing.assert_allclose(ev, ref, rtol=1e-6, atol=1e-6)
+    abscissa = float(th.spectral_abscissa(30.0, 500.0, 55.0, b))
+    assert abscissa == pytest.approx(ref.real.max(), rel=1e-6, abs=1e-6)
+    # b = b0: observer and controller poles only, all stable; b = 525 (bare joint 2): not
+    assert (abscissa > 0) == (b == 525.0)
 
 
 @pytest.mark.parametrize("eso, plant, rho", [("zoh", "exact", 1.106), ("euler", "exact", 1.21),
