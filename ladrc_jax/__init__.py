@@ -35,7 +35,15 @@ from ladrc_jax.params import (
 from ladrc_jax.planner import OctagonPlan, Reference, octagon_reference, quintic_coefficients
 
 __version__ = "0.1.0"
-from ladrc_jax.controllers import Controller, LADRCState, PIDState, ladrc, ladrc_law, pid
+from ladrc_jax.controllers import (
+                                Controller,
+                                ControllerLike,
+                                LADRCState,
+                                PIDState,
+                                ladrc,
+                                ladrc_law,
+                                pid,
+)
 from ladrc_jax.loop import (
                                 INTEGRATORS,
                                 PLANT_OF_INTEGRATOR,
@@ -43,6 +51,7 @@ from ladrc_jax.loop import (
                                 LoopOptions,
                                 PlantState,
                                 Reducer,
+                                ReducerLike,
                                 StepInput,
                                 StepRecord,
                                 closed_loop,

@@ -9,20 +9,37 @@
 - ``u`` (J,) the applied torque held over [t_k, t_k + T) (N m),
 - ``estimate`` (J, 3) the observer state the law used (zeros for PID).
 
-A new controller is one new pair; ``make_controller`` picks one from the gains' type.
+A new controller is one new pair; ``make_controller`` picks one from the gains' type
+(docs/engine.md shows a controller that replays logged torques).
 """
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Protocol
 
 import jax.numpy as jnp
 
 from ladrc_jax.observer import discrete_eso, eso_update
 from ladrc_jax.params import LADRCGains, PIDGains
 
+__all__ = ["ControllerLike", "Controller", "LADRCState", "PIDState", "ladrc_law", "ladrc",
+           "pid", "make_controller"]
+
+
+class ControllerLike(Protocol):
+    """What the loop engine needs of a controller (``Controller`` is the usual one).
+
+    ``init(gains, y0) -> (params, state)``;
+    ``step(params, state, y, ref, actuator) -> (state, u, estimate)`` (module docstring).
+    """
+
+    init: Callable[[Any, Any], tuple[Any, Any]]
+    step: Callable[[Any, Any, Any, tuple, Callable], tuple[Any, Any, Any]]
+
 
 class Controller(NamedTuple):
+    """A controller as its (init, step) pair of pure functions (``ControllerLike``)."""
+
     init: Callable
     step: Callable
 
