@@ -1,0 +1,76 @@
+"""The loop engine: options validated once, dt from the reference, the divergence guard as
+reducers see it, and the checkpointed segments computing what the plain scan computes."""
+
+import jax
+import numpy as np
+import pytest
+from helpers import SHORT_PLAN
+
+import ladrc_jax as lj
+
+ARM = lj.ArmParams()
+LAD, PID = lj.paper_gains()
+
+
+@pytest.mark.parametrize("kw,pattern", [
+    ({"integrator": "ode45"}, "integrator='ode45' is not allowed"),
+    ({"eso": "rk"}, "eso='rk' is not allowed"),
+    ({"substeps": 0}, r"substeps=0 is out of range; allowed integers \[1, 1000\]"),
+    ({"substeps": 2.0}, "substeps=2.0 is out of range"),
+    ({"diverge_threshold": 0.0}, "diverge_threshold=0.0 is out of range"),
+])
+def test_options_are_validated_on_construction(kw, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        lj.LoopOptions(**kw)
+
+
+def test_options_know_the_plant_of_the_theory():
+    assert [lj.LoopOptions(integrator=i).plant for i in lj.INTEGRATORS] == [
+        "exact", "euler", "semi_implicit"]
+    assert lj.LoopOptions() == lj.LoopOptions() and hash(lj.LoopOptions()) == hash(
+        lj.LoopOptions())  # a value: usable as a jit static argument
+
+
+def test_dt_is_the_references_sampling_at_its_precision():
+    plan = lj.OctagonPlan(approach_time=0.2, segment_time=0.1, hold_time=0.0)
+    ref = lj.octagon_reference(ARM, dt=2e-3, plan=plan)
+    ref32 = ref._replace(t=np.asarray(ref.t, np.float32))
+    assert lj.reference_dt(ref) == 0.002 and lj.reference_dt(ref32) == 0.002
+    assert float(np.float32(0.002)) != 0.002  # what reading t[1] naively would give
+    with pytest.raises(ValueError, match="dt=0.001 is not allowed; the reference is sampled"):
+        lj.reference_dt(ref, 1e-3)
+    with pytest.raises(ValueError, match="dt=None is not allowed when the reference is traced"):
+        jax.jit(lambda r: lj.simulate(ARM, LAD, r).q)(ref)
+    traced = jax.jit(lambda r: lj.simulate(ARM, LAD, r, dt=2e-3).q)(ref)
+    np.testing.assert_allclose(traced, lj.simulate(ARM, LAD, ref).q, rtol=1e-9, atol=1e-12)
+
+
+def _record_reducer():
+    def update(acc, rec):
+        return acc, (rec.q, rec.u, rec.diverged)
+    return lj.Reducer(lambda c: None, update, lambda acc, outs, carry: (outs, carry.first))
+
+
+def test_a_diverged_run_is_frozen_with_zero_torque():
+    """The bare arm under Table 1 LADRC diverges (README, 0.041 s with the ZOH observer)."""
+    bare = ARM._replace(armature=(0.0, 0.0))
+    ref = lj.octagon_reference(bare, plan=SHORT_PLAN)
+    (q, u, div), first = lj.run_loop(bare, LAD, ref, lj.scenario("nominal"), _record_reducer())
+    q, u, div, first = map(np.asarray, (q, u, div, first))
+    assert 0 < first < len(div) - 2 and not div[:first].any() and div[first:].all()
+    assert np.all(u[first:] == 0) and np.any(u[:first] != 0)
+    assert np.all(q[first + 1:] == q[first + 1]) and np.all(np.isfinite(q))
+    assert 0.02 < first * 1e-3 < 0.06
+
+
+def test_checkpointed_segments_compute_the_plain_scan():
+    ref = lj.octagon_reference(ARM, plan=SHORT_PLAN)
+    red = lj.loss_reducer(ref.t.shape[0], ref.x.dtype, segment=37)
+    s = lj.scenario("payload")
+    plain = lj.run_loop(ARM, LAD, ref, s, red)
+    seg = lj.run_loop(ARM, LAD, ref, s, red, segment=37)
+    assert float(plain) == float(seg)
+    # and the loss is the trajectory's mean squared Cartesian error
+    out = lj.simulate(ARM, LAD, ref, s)
+    e2 = np.sum((np.asarray(out.x) - np.asarray(out.x_ref)) ** 2, axis=1)
+    assert float(plain) == pytest.approx(e2.mean(), rel=1e-12)
