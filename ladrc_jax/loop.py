@@ -15,39 +15,11 @@ A run *diverges* when the state stops being finite or a joint error |q - q_r| ex
 finite, no NaN enters a gradient), the record's torque is zero and ``StepRecord.diverged``
 is true.
 
-Adding a reducer
-----------------
-A reducer is three pure functions of pytrees (``Reducer``)::
-
-    def peak_torque() -> lj.Reducer:
-        init = lambda carry0: jnp.zeros(2)                                  # acc
-        update = lambda acc, rec: (jnp.maximum(acc, jnp.abs(rec.u)), None)  # (acc, per-step)
-        finish = lambda acc, outs, carry: jnp.where(carry.diverged, jnp.inf, acc)
-        return lj.Reducer(init, update, finish)
-
-    lj.run_loop(arm, gains, ref, scen, peak_torque())   # (2,) N m; jit / vmap / grad it
-
-``update`` returns ``(acc, out)``; the ``out`` of every step is stacked time-first and handed
-to ``finish`` (``None`` stores nothing). A fit to logged data is a reducer whose ``update``
-accumulates ``|rec.q - q_logged[rec.k]|^2`` with the logged arrays closed over.
-
-Adding a controller
--------------------
-A controller is an ``(init, step)`` pair (``ladrc_jax.controllers.Controller``) and a gains
-type that selects it. A "replay" controller that plays logged torques (N m, (n, 2)) keeps the
-step index as its state::
-
-    class Replay(NamedTuple):
-        u: jax.Array                                   # (n, 2) logged torque
-
-    def replay(dt, eso) -> Controller:
-        init = lambda gains, y0: (gains.u, jnp.zeros((), int))     # (params, state)
-        def step(u_log, k, y, ref, actuator):
-            u, _ = actuator(u_log[k])
-            return k + 1, u, jnp.zeros(y.shape + (3,), y.dtype)    # (state, u, estimate)
-        return Controller(init, step)
-
-plus one line in ``controllers.make_controller`` mapping ``Replay`` to ``replay``.
+A reducer is ``Reducer(init, update, finish)``, three pure functions of pytrees:
+``init(carry0) -> acc``, ``update(acc, rec) -> (acc, out)`` (each step's ``out`` stacked
+time-first; ``None`` stores nothing) and ``finish(acc, outs, carry) -> result``. A controller
+is an ``(init, step)`` pair (``ladrc_jax.controllers``). docs/engine.md shows a new reducer
+and a new controller (one that replays logged torques) in a few lines each.
 """
 
 from __future__ import annotations
