@@ -20,6 +20,9 @@ A reducer is ``Reducer(init, update, finish)``, three pure functions of pytrees:
 time-first; ``None`` stores nothing) and ``finish(acc, outs, carry) -> result``. A controller
 is an ``(init, step)`` pair (``ladrc_jax.controllers``). docs/engine.md shows a new reducer
 and a new controller (one that replays logged torques) in a few lines each.
+
+One module past 400 lines: the options, the record, the reducer and the guarded scan are one
+contract, and half of the module is their documentation.
 """
 
 from __future__ import annotations
@@ -41,9 +44,22 @@ from ladrc_jax.params import ArmParams, LADRCGains, check_range, is_concrete
 from ladrc_jax.planner import Reference
 
 __all__ = [
-    "INTEGRATORS", "PLANT_OF_INTEGRATOR", "LoopOptions", "PlantState", "StepInput",
-    "StepRecord", "LoopCarry", "Reducer", "ReducerLike", "plant_arm", "integrate",
-    "step_inputs", "reference_dt", "check_loop", "closed_loop", "run_loop",
+    "INTEGRATORS",
+    "PLANT_OF_INTEGRATOR",
+    "LoopOptions",
+    "PlantState",
+    "StepInput",
+    "StepRecord",
+    "LoopCarry",
+    "Reducer",
+    "ReducerLike",
+    "plant_arm",
+    "integrate",
+    "step_inputs",
+    "reference_dt",
+    "check_loop",
+    "closed_loop",
+    "run_loop",
 ]
 
 INTEGRATORS = ("rk4", "euler", "semi_implicit")
@@ -77,13 +93,15 @@ class LoopOptions:
 
     def __post_init__(self):
         if self.integrator not in INTEGRATORS:
-            raise ValueError(f"integrator={self.integrator!r} is not allowed; choose one of"
-                             f" {INTEGRATORS}")
+            raise ValueError(
+                f"integrator={self.integrator!r} is not allowed; choose one of {INTEGRATORS}"
+            )
         if self.eso not in ESO_METHODS:
             raise ValueError(f"eso={self.eso!r} is not allowed; choose one of {ESO_METHODS}")
         if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 1000):
-            raise ValueError(f"substeps={self.substeps!r} is out of range; allowed integers"
-                             " [1, 1000]")
+            raise ValueError(
+                f"substeps={self.substeps!r} is out of range; allowed integers [1, 1000]"
+            )
         check_range("diverge_threshold", self.diverge_threshold, 0.0)
         object.__setattr__(self, "diverge_threshold", float(self.diverge_threshold))
 
@@ -183,9 +201,12 @@ class Reducer(NamedTuple):
 
 def plant_arm(arm: ArmParams, s: sc.Scenario) -> ArmParams:
     """The arm the scenario's plant actually is (payload, mass and armature changes)."""
-    return arm._replace(m1=arm.m1 * s.mass_scale[0], m2=arm.m2 * s.mass_scale[1],
-                        payload=arm.payload + s.payload,
-                        armature=jnp.asarray(arm.armature) * s.armature_scale)
+    return arm._replace(
+        m1=arm.m1 * s.mass_scale[0],
+        m2=arm.m2 * s.mass_scale[1],
+        payload=arm.payload + s.payload,
+        armature=jnp.asarray(arm.armature) * s.armature_scale,
+    )
 
 
 def integrate(accel, state: PlantState, dt: float, method: str, substeps: int) -> PlantState:
@@ -195,6 +216,7 @@ def integrate(accel, state: PlantState, dt: float, method: str, substeps: int) -
     def rk4(s, _):
         def f(q, qd):
             return qd, accel(q, qd)
+
         k1 = f(s.q, s.qd)
         k2 = f(s.q + h / 2 * k1[0], s.qd + h / 2 * k1[1])
         k3 = f(s.q + h / 2 * k2[0], s.qd + h / 2 * k2[1])
@@ -251,8 +273,9 @@ def reference_dt(ref: Reference, dt: float | None = None) -> float:
     t = ref.t
     if not is_concrete(t) or np.shape(t)[-1] < 2:
         if dt is None:
-            raise ValueError("dt=None is not allowed when the reference is traced or has one"
-                             " sample; give dt (s)")
+            raise ValueError(
+                "dt=None is not allowed when the reference is traced or has one sample; give dt (s)"
+            )
         return float(dt)
     t = np.asarray(t).reshape(-1, np.shape(t)[-1])[0]
     ref_dt = float(np.format_float_positional(t[1] - t[0], unique=True))
@@ -267,8 +290,10 @@ def check_loop(options: LoopOptions, gains) -> None:
     the exact ZOH observer is derived for alpha = (3, 3, 1)."""
     if isinstance(gains, LADRCGains) and options.eso == "zoh" and is_concrete(gains.alpha):
         if not np.allclose(np.asarray(gains.alpha, float), (3.0, 3.0, 1.0)):
-            raise ValueError(f"LADRCGains.alpha={np.asarray(gains.alpha).tolist()} is not allowed"
-                             " with eso='zoh'; allowed (3, 3, 1) (use eso='euler')")
+            raise ValueError(
+                f"LADRCGains.alpha={np.asarray(gains.alpha).tolist()} is not allowed"
+                " with eso='zoh'; allowed (3, 3, 1) (use eso='euler')"
+            )
 
 
 def closed_loop(arm, gains, s: sc.Scenario, *, dt: float, options: LoopOptions = LoopOptions()):
@@ -302,16 +327,37 @@ def closed_loop(arm, gains, s: sc.Scenario, *, dt: float, options: LoopOptions =
 
         qdd = accel(plant.q, plant.qd)
         plant_new = integrate(accel, plant, dt, options.integrator, options.substeps)
-        rec = StepRecord(inp.k, inp.t, plant.q, plant.qd, y, u, d, z, qdd - b0 * u, None,
-                         inp.x_r, inp.q_r, inp.qd_r, jnp.array(False))
+        rec = StepRecord(
+            inp.k,
+            inp.t,
+            plant.q,
+            plant.qd,
+            y,
+            u,
+            d,
+            z,
+            qdd - b0 * u,
+            None,
+            inp.x_r,
+            inp.q_r,
+            inp.qd_r,
+            jnp.array(False),
+        )
         return plant_new, ctrl_new, rec
 
     return init, step
 
 
 def _all_finite(tree) -> jax.Array:
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)
-                              if jnp.issubdtype(x.dtype, jnp.floating)]))
+    return jnp.all(
+        jnp.stack(
+            [
+                jnp.all(jnp.isfinite(x))
+                for x in jax.tree_util.tree_leaves(tree)
+                if jnp.issubdtype(x.dtype, jnp.floating)
+            ]
+        )
+    )
 
 
 def _guarded(arm, loop_step, params, update, diverge_threshold: float):
@@ -322,14 +368,16 @@ def _guarded(arm, loop_step, params, update, diverge_threshold: float):
         loop, acc = carry
         plant_new, ctrl_new, rec = loop_step(params, loop.plant, loop.ctrl, inp)
         ok = _all_finite((plant_new, ctrl_new)) & jnp.all(
-            jnp.abs(plant_new.q - inp.q_r) < diverge_threshold)
+            jnp.abs(plant_new.q - inp.q_r) < diverge_threshold
+        )
         now = loop.diverged | ~ok
         keep = partial(jnp.where, now)
         plant_next = jax.tree_util.tree_map(keep, loop.plant, plant_new)
         ctrl_next = jax.tree_util.tree_map(keep, loop.ctrl, ctrl_new)
         first = jnp.where(~loop.diverged & now, inp.k, loop.first)
-        rec = rec._replace(u=jnp.where(now, 0.0, rec.u), x=forward_kinematics(arm, rec.q),
-                           diverged=now)
+        rec = rec._replace(
+            u=jnp.where(now, 0.0, rec.u), x=forward_kinematics(arm, rec.q), diverged=now
+        )
         acc, out = update(acc, rec)
         return (LoopCarry(plant_next, ctrl_next, now, first), acc), out
 
@@ -350,16 +398,26 @@ def _segmented_scan(body, carry, xs, segment: int):
     def run(c, x):
         return jax.lax.scan(step, c, x)[0], None
 
-    head = jax.tree_util.tree_map(lambda a: a[:m * segment].reshape((m, segment) + a.shape[1:]),
-                                  xs)
-    tail = jax.tree_util.tree_map(lambda a: a[m * segment:], xs)
+    head = jax.tree_util.tree_map(
+        lambda a: a[: m * segment].reshape((m, segment) + a.shape[1:]), xs
+    )
+    tail = jax.tree_util.tree_map(lambda a: a[m * segment :], xs)
     carry, _ = jax.lax.scan(jax.checkpoint(run, prevent_cse=False), carry, head)
     return run(carry, tail)[0]
 
 
-def run_loop(arm, gains, reference: Reference, scenario: sc.Scenario, reducer: ReducerLike, *,
-             dt: float | None = None, options: LoopOptions = LoopOptions(),
-             remat: bool = False, segment: int | None = None):
+def run_loop(
+    arm,
+    gains,
+    reference: Reference,
+    scenario: sc.Scenario,
+    reducer: ReducerLike,
+    *,
+    dt: float | None = None,
+    options: LoopOptions = LoopOptions(),
+    remat: bool = False,
+    segment: int | None = None,
+):
     """Roll the guarded closed loop over the whole reference and reduce it.
 
     Pure and traceable: call it inside ``jit`` (``dt`` and ``options`` static), ``vmap`` or

@@ -12,13 +12,16 @@ ARM = lj.ArmParams()
 LAD, PID = lj.paper_gains()
 
 
-@pytest.mark.parametrize("kw,pattern", [
-    ({"integrator": "ode45"}, "integrator='ode45' is not allowed"),
-    ({"eso": "rk"}, "eso='rk' is not allowed"),
-    ({"substeps": 0}, r"substeps=0 is out of range; allowed integers \[1, 1000\]"),
-    ({"substeps": 2.0}, "substeps=2.0 is out of range"),
-    ({"diverge_threshold": 0.0}, "diverge_threshold=0.0 is out of range"),
-])
+@pytest.mark.parametrize(
+    "kw,pattern",
+    [
+        ({"integrator": "ode45"}, "integrator='ode45' is not allowed"),
+        ({"eso": "rk"}, "eso='rk' is not allowed"),
+        ({"substeps": 0}, r"substeps=0 is out of range; allowed integers \[1, 1000\]"),
+        ({"substeps": 2.0}, "substeps=2.0 is out of range"),
+        ({"diverge_threshold": 0.0}, "diverge_threshold=0.0 is out of range"),
+    ],
+)
 def test_options_are_validated_on_construction(kw, pattern):
     with pytest.raises(ValueError, match=pattern):
         lj.LoopOptions(**kw)
@@ -26,9 +29,13 @@ def test_options_are_validated_on_construction(kw, pattern):
 
 def test_options_know_the_plant_of_the_theory():
     assert [lj.LoopOptions(integrator=i).plant for i in lj.INTEGRATORS] == [
-        "exact", "euler", "semi_implicit"]
+        "exact",
+        "euler",
+        "semi_implicit",
+    ]
     assert lj.LoopOptions() == lj.LoopOptions() and hash(lj.LoopOptions()) == hash(
-        lj.LoopOptions())  # a value: usable as a jit static argument
+        lj.LoopOptions()
+    )  # a value: usable as a jit static argument
 
 
 def test_dt_is_the_references_sampling_at_its_precision():
@@ -48,6 +55,7 @@ def test_dt_is_the_references_sampling_at_its_precision():
 def _record_reducer():
     def update(acc, rec):
         return acc, (rec.q, rec.u, rec.diverged)
+
     return lj.Reducer(lambda c: None, update, lambda acc, outs, carry: (outs, carry.first))
 
 
@@ -59,7 +67,7 @@ def test_a_diverged_run_is_frozen_with_zero_torque():
     q, u, div, first = map(np.asarray, (q, u, div, first))
     assert 0 < first < len(div) - 2 and not div[:first].any() and div[first:].all()
     assert np.all(u[first:] == 0) and np.any(u[:first] != 0)
-    assert np.all(q[first + 1:] == q[first + 1]) and np.all(np.isfinite(q))
+    assert np.all(q[first + 1 :] == q[first + 1]) and np.all(np.isfinite(q))
     assert 0.02 < first * 1e-3 < 0.06
 
 

@@ -83,8 +83,13 @@ def clear() -> None:
     _ENTRIES.clear()
 
 
-def chunked_map(fn: Callable, rows, chunk: int, put: Callable | None = None,
-                on_chunk: Callable[[int], None] | None = None):
+def chunked_map(
+    fn: Callable,
+    rows,
+    chunk: int,
+    put: Callable | None = None,
+    on_chunk: Callable[[int], None] | None = None,
+):
     """``fn`` over the leading axis of ``rows`` in chunks of exactly ``chunk`` rows.
 
     The last chunk is padded with copies of the last row (valid values) and the padding is
@@ -107,7 +112,7 @@ def chunked_map(fn: Callable, rows, chunk: int, put: Callable | None = None,
     put = jnp.asarray if put is None else put
     parts = []
     for lo in range(0, rows.shape[0], chunk):
-        part = rows[lo:lo + chunk]
+        part = rows[lo : lo + chunk]
         m = part.shape[0]
         if m < chunk:
             part = np.concatenate([part, np.repeat(part[-1:], chunk - m, axis=0)])
