@@ -49,7 +49,7 @@ hold). ``window_bounds`` applies both theorems to a window t >= t0 of one run (d
 ``controller_polynomial`` checks the polynomials of (22) and (23).
 
 **The nonlinear discrete loop**: ``loop_jacobian`` is the Jacobian of one closed-loop step
-(plant + observer + controller of ``ladrc_jax.rollout.closed_loop``) with respect to its
+(plant + observer + controller of ``ladrc_jax.loop.closed_loop``) with respect to its
 flattened state, at an operating point on the reference; ``loop_spectral_radius`` takes its
 spectral radius at a set of reference samples (frozen-time local stability).
 """
@@ -196,7 +196,7 @@ def stability_radius(gains: LADRCGains, arm, dt, eso="zoh", theta2=OCTAGON_THETA
 
     Joint j uses ``wc[j], wo[j], b0[j]`` of ``gains`` and its true gain
     b_j = (M(q)^-1)_jj from ``arm`` (include the scenario's payload etc. with
-    ``ladrc_jax.rollout.plant_arm``), evaluated at every ``theta2`` sample (rad); the maximum
+    ``ladrc_jax.loop.plant_arm``), evaluated at every ``theta2`` sample (rad); the maximum
     over the samples is returned. Coupling between the joints (off-diagonal M^-1) and gravity
     are ignored: ``loop_spectral_radius`` includes them. Pure ``jnp`` (vmappable over gains);
     jitted (``eso`` and ``plant`` static).
@@ -421,13 +421,13 @@ def theorem1_bound(wo, delta, xi0=0.0, alpha=(3.0, 3.0, 1.0), scaling="corrected
 def reference_disturbance(arm, b0, ref, scenario=None):
     """Total disturbance f* = qdd_r - b0 u* along the planned reference, shape (n, 2) (rad/s^2).
 
-    u* is the torque that makes the scenario's plant (``ladrc_jax.rollout.plant_arm``: payload
+    u* is the torque that makes the scenario's plant (``ladrc_jax.loop.plant_arm``: payload
     included) follow the reference exactly: the inverse dynamics
     M(q_r) qdd_r + N(q_r, qd_r) + G(q_r) + friction(qd_r) - d(t). It uses the reference and
     the model only, no rollout.
     """
     from ladrc_jax import scenarios as sc
-    from ladrc_jax.rollout import plant_arm
+    from ladrc_jax.loop import plant_arm
 
     s = sc.scenario("nominal") if scenario is None else scenario
     true_arm = plant_arm(arm, s)
@@ -645,7 +645,7 @@ def operating_point(arm, gains: LADRCGains, ref, k, scenario):
     """
     from ladrc_jax import scenarios as sc
     from ladrc_jax.controllers import LADRCState
-    from ladrc_jax.rollout import PlantState, StepInput, plant_arm
+    from ladrc_jax.loop import PlantState, StepInput, plant_arm
 
     true_arm = plant_arm(arm, scenario)
     q, qd, qdd, t = ref.q[k], ref.qd[k], ref.qdd[k], ref.t[k]
@@ -660,20 +660,20 @@ def loop_jacobian(arm, gains: LADRCGains, ref, k, scenario=None, *, dt, integrat
                   substeps=1, eso="zoh"):
     """Jacobian of one closed-loop step at the reference sample k, shape (n_x, n_x).
 
-    The state is (plant, controller) of ``ladrc_jax.rollout.closed_loop`` flattened with
+    The state is (plant, controller) of ``ladrc_jax.loop.closed_loop`` flattened with
     ``jax.flatten_util.ravel_pytree``: (q, qd, z (2, 3), u_prev) = 12 entries, linearised at
     ``operating_point`` with forward-mode ``jax.jacfwd``. ``k`` may be traced (vmappable).
     """
     from ladrc_jax import scenarios as sc
+    from ladrc_jax.loop import LoopOptions, closed_loop
     from ladrc_jax.params import as_arrays
-    from ladrc_jax.rollout import closed_loop
 
     if not isinstance(gains, LADRCGains):
         raise TypeError(f"gains must be LADRCGains, got {type(gains).__name__}")
     scenario = sc.scenario("nominal") if scenario is None else scenario
     arm, gains = as_arrays(arm), as_arrays(gains)
-    init, step = closed_loop(arm, gains, scenario, dt=dt, integrator=integrator,
-                             substeps=substeps, eso=eso)
+    init, step = closed_loop(arm, gains, scenario, dt=dt,
+                             options=LoopOptions(integrator, substeps, eso))
     plant, ctrl, inp = operating_point(arm, gains, ref, k, scenario)
     params, _, _ = init(plant.q, inp.noise)
     x0, unravel = ravel_pytree((plant, ctrl))
