@@ -162,7 +162,7 @@ def least_squares(
 
 def _replay_window(pi, friction_vel, dt, q0, qd0, tau):
     """Angles at the W steps after (q0, qd0) under the held torques ``tau`` (W, 2)."""
-    from ladrc_jax.rollout import PlantState, integrate
+    from ladrc_jax.loop import PlantState, integrate
 
     def step(s, u):
         s = integrate(

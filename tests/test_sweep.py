@@ -7,13 +7,13 @@ import textwrap
 
 import numpy as np
 import pytest
+from helpers import SWEEP_PLAN as SHORT
 
 import ladrc_jax as lj
 from ladrc_jax import theory as th
 from tuning import sweep as sw
 
 # approach at the default 1 s: a faster approach makes the singular start violent
-SHORT = lj.OctagonPlan(approach_time=1.0, segment_time=0.3, hold_time=0.0)
 KW = dict(plan=SHORT, chunk_size=64, progress=False)
 
 
@@ -54,7 +54,7 @@ def test_apply_point_tied_per_joint_and_ratios():
                                         "b0_ratio2": jnp.asarray(2.0)})
     assert np.asarray(g.wc).tolist() == [7.0, 30.0]
     np.testing.assert_allclose(g.wo, [28.0, 120.0])
-    b = th.true_input_gains(lj.rollout.plant_arm(arm, s2), (np.pi / 2,))[0]
+    b = th.true_input_gains(lj.plant_arm(arm, s2), (np.pi / 2,))[0]
     np.testing.assert_allclose(g.b0, [20.0, 2 * float(b[1])])
     assert float(s2.payload) == 0.5
 
@@ -285,15 +285,18 @@ def test_results_identical_on_one_and_two_devices():
     assert "IDENTICAL" in r.stdout
 
 
-def test_repeated_sweep_reuses_its_compiled_functions():
+def test_repeated_sweep_reuses_its_compiled_functions(monkeypatch):
     """A second sweep with the same context (arm, gains, plan, scenario, options) and other
-    grid values runs the programs compiled by the first; a changed context compiles anew."""
+    grid values runs the programs built by the first; a changed context builds anew."""
+    from tuning import cache
+
+    builds, real = [], sw._point_fns
+    monkeypatch.setattr(sw, "_point_fns", lambda *a: builds.append(a) or real(*a))
+    cache.clear()  # whatever ran before, the first sweep here must build
     kw = dict(KW, jacobian_samples=0)
     first = sw.sweep({"wc": [10.0, 20.0]}, **kw)
-    n = len(sw._COMPILED)
-    fns = list(sw._COMPILED.values())[-1]
     second = sw.sweep({"wc": [30.0, 40.0]}, **kw)
-    assert len(sw._COMPILED) == n and list(sw._COMPILED.values())[-1] is fns
+    assert len(builds) == 1
     assert not np.allclose(first.data["rms_error_m"], second.data["rms_error_m"])
     sw.sweep({"wc": [30.0, 40.0]}, **dict(kw, scenario="payload"))
-    assert len(sw._COMPILED) == n + 1 or len(sw._COMPILED) == 1
+    assert len(builds) == 2
