@@ -240,15 +240,14 @@ def _adam(idf, pi0, log, f, steps, jnp):
     import optax
 
     wins = idf.windows(log, f, 0.2, 10.0)
-    q0, qd0, tau = (jnp.asarray(a) for a in (wins.q0, wins.qd0, wins.tau))
-    y = jnp.asarray(wins.y)
+    arrays = tuple(jnp.asarray(a) for a in (wins.q0, wins.qd0, wins.tau, wins.y))
     scale = jnp.asarray(np.where(np.abs(pi0) > 1e-9, np.abs(pi0), 1e-3))
 
     def loss(x):
-        q = idf.replay_windows(
-            jnp.asarray(pi0) + scale * x, q0, qd0, tau, friction_vel=0.01, dt=float(log.dt)
+        err = idf.replay_errors(
+            jnp.asarray(pi0) + scale * x, *arrays, friction_vel=0.01, dt=float(log.dt)
         )
-        return jnp.mean((q - y) ** 2)
+        return jnp.mean(err**2)
 
     opt = optax.adam(1e-3)
     grad = jax.jit(jax.value_and_grad(loss))

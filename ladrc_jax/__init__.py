@@ -48,9 +48,11 @@ from ladrc_jax.controllers import (
                                 ControllerLike,
                                 LADRCState,
                                 PIDState,
+                                ReplayTorques,
                                 ladrc,
                                 ladrc_law,
                                 pid,
+                                replay,
 )
 from ladrc_jax.files import (
                                 PLAN_KINDS,

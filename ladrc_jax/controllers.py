@@ -22,8 +22,8 @@ import jax.numpy as jnp
 from ladrc_jax.observer import discrete_eso, eso_update
 from ladrc_jax.params import LADRCGains, PIDGains
 
-__all__ = ["ControllerLike", "Controller", "LADRCState", "PIDState", "ladrc_law", "ladrc",
-           "pid", "make_controller"]
+__all__ = ["ControllerLike", "Controller", "LADRCState", "PIDState", "ReplayTorques",
+           "ladrc_law", "ladrc", "pid", "replay", "make_controller"]
 
 
 class ControllerLike(Protocol):
@@ -107,10 +107,44 @@ def pid(dt: float) -> Controller:
     return Controller(init, step)
 
 
+class ReplayTorques(NamedTuple):
+    """The "gains" of the replay controller: logged torques played open loop.
+
+    Attributes
+    ----------
+    u : (n, J) commanded torque (N m); row k is the command at t_k, held over [t_k, t_k + T).
+    """
+
+    u: Any
+
+
+def replay() -> Controller:
+    """Open-loop controller that plays ``ReplayTorques.u`` row by row through the actuator.
+
+    Its state is the step index; the measurement and the reference are ignored and the
+    estimate is zero. The loop engine runs it like any controller (identification replays
+    logged torques through it, ``ladrc_jax.identify``).
+    """
+
+    def init(gains: ReplayTorques, y0):
+        return gains.u, jnp.zeros((), jnp.int32)
+
+    def step(u_log, k, y, ref, actuator):
+        u, _ = actuator(u_log[k])
+        return k + 1, u, jnp.zeros(y.shape + (3,), y.dtype)
+
+    return Controller(init, step)
+
+
 def make_controller(gains, dt: float, eso: str = "zoh") -> Controller:
-    """The controller matching the type of ``gains`` (LADRCGains or PIDGains)."""
+    """The controller matching the type of ``gains`` (LADRCGains, PIDGains or
+    ReplayTorques)."""
     if isinstance(gains, LADRCGains):
         return ladrc(dt, eso)
     if isinstance(gains, PIDGains):
         return pid(dt)
-    raise TypeError(f"gains must be LADRCGains or PIDGains, got {type(gains).__name__}")
+    if isinstance(gains, ReplayTorques):
+        return replay()
+    raise TypeError(
+        f"gains must be LADRCGains, PIDGains or ReplayTorques, got {type(gains).__name__}"
+    )

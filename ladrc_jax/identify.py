@@ -10,8 +10,10 @@ refined on the simulation error over short replay windows (multiple shooting).
    residual standard deviation). The numerical rank of the column-normalised regressor is
    checked first.
 2. ``refine``: the logged torques are replayed through the model from the filtered state
-   at the start of each window of ``window`` s (RK4, torque held over each period, as the
-   rollout does), and the angle error over all windows is minimised by
+   at the start of each window of ``window`` s by the loop engine (``run_loop`` with the
+   replay controller ``controllers.ReplayTorques`` and the reducer of the simulation error
+   ``replay_error_reducer``: RK4, torque held over each period, as every rollout), and the
+   angle error over all windows is minimised by
    Levenberg-Marquardt (``scipy.optimize.least_squares``) with the Jacobian from
    ``jax.jacfwd``. Short windows keep the open-loop replay from drifting.
 
@@ -28,7 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ladrc_jax.logs import Log, LogError, plant_accelerations
+from ladrc_jax.logs import Log, LogError
+from ladrc_jax.loop import Reducer
 from ladrc_jax.params import ArmParams, check_range
 from ladrc_jax.regressor import PARAM_NAMES, regressor
 
@@ -160,28 +163,57 @@ def least_squares(
 # --- simulation error -------------------------------------------------------------------------
 
 
-def _replay_window(pi, friction_vel, dt, q0, qd0, tau):
-    """Angles at the W steps after (q0, qd0) under the held torques ``tau`` (W, 2)."""
-    from ladrc_jax.loop import PlantState, integrate
+def replay_error_reducer() -> Reducer:
+    """Reducer of the simulation error of a replay whose reference holds the logged angles:
+    q - q_r at every step after the first, (W, 2) rad for a reference of W + 1 samples.
 
-    def step(s, u):
-        s = integrate(
-            lambda q, qd: plant_accelerations(pi, friction_vel, q, qd, u), s, dt, "rk4", 1
-        )
-        return s, s.q
+    Record k holds the state at t_k; record 0 is the shooting state itself (the filtered
+    state, not the measurement), so the error starts at record 1.
+    """
+    return Reducer(
+        lambda carry0: (),
+        lambda acc, rec: (acc, rec.q - rec.q_r),
+        lambda acc, outs, carry: outs[1:],
+    )
 
-    return jax.lax.scan(step, PlantState(q0, qd0), tau)[1]
+
+def _replay_error(pi, friction_vel, dt, q0, qd0, tau, y):
+    """Replayed minus measured angles at the W samples after the start (q0, qd0) (rad).
+
+    One ``run_loop``: the replay controller plays ``tau`` (W, 2) on the arm ``pi`` (nominal
+    scenario with Coulomb scale ``friction_vel``: no noise, no limit, no disturbance); the
+    reference is the measured angles ``y`` (W, 2) after the start, so the divergence guard
+    stops a replay more than pi rad away from the log. The loop runs W + 1 periods; the
+    command of the last one is never observed.
+    """
+    from ladrc_jax.controllers import ReplayTorques
+    from ladrc_jax.loop import PlantState, run_loop
+    from ladrc_jax.planner import Reference
+    from ladrc_jax.scenarios import scenario
+
+    angles = jnp.concatenate([q0[None], y])
+    zeros = jnp.zeros_like(angles)
+    t = dt * jnp.arange(angles.shape[0], dtype=angles.dtype)
+    ref = Reference(t, angles, zeros, zeros, None, None, None)
+    gains = ReplayTorques(jnp.concatenate([tau, tau[-1:]]))
+    s = scenario("nominal", friction_vel=friction_vel)
+    return run_loop(
+        identified_arm(pi), gains, ref, s, replay_error_reducer(), dt=dt, start=PlantState(q0, qd0)
+    )
 
 
 @partial(jax.jit, static_argnames=("friction_vel", "dt"))
-def replay_windows(pi, q0, qd0, tau, *, friction_vel, dt):
-    """Replay of each window: ``q0, qd0`` (K, 2) start states, ``tau`` (K, W, 2) held
-    torques; returns (K, W, 2) angles at the W samples after each start (rad)."""
-    return jax.vmap(_replay_window, (None, None, None, 0, 0, 0))(pi, friction_vel, dt, q0, qd0, tau)
+def replay_errors(pi, q0, qd0, tau, y, *, friction_vel, dt):
+    """Simulation error of each window: ``q0, qd0`` (K, 2) start states, ``tau`` (K, W, 2)
+    held torques, ``y`` (K, W, 2) measured angles after each start; returns the (K, W, 2)
+    replayed minus measured angles (rad)."""
+    return jax.vmap(_replay_error, (None, None, None, 0, 0, 0, 0))(
+        pi, friction_vel, dt, q0, qd0, tau, y
+    )
 
 
-def _replay_flat(pi, q0, qd0, tau, friction_vel, dt):
-    return replay_windows(pi, q0, qd0, tau, friction_vel=friction_vel, dt=dt).ravel()
+def _replay_flat(pi, q0, qd0, tau, y, friction_vel, dt):
+    return replay_errors(pi, q0, qd0, tau, y, friction_vel=friction_vel, dt=dt).ravel()
 
 
 _replay_jacobian = jax.jit(jax.jacfwd(_replay_flat), static_argnames=("friction_vel", "dt"))
@@ -231,12 +263,11 @@ def refine(
 
     wins = windows(log, f, window, cutoff)
     dtype = jnp.result_type(float)
-    args = tuple(jnp.asarray(a, dtype) for a in (wins.q0, wins.qd0, wins.tau))
-    y = jnp.asarray(wins.y, dtype).ravel()
+    args = tuple(jnp.asarray(a, dtype) for a in (wins.q0, wins.qd0, wins.tau, wins.y))
     kw = dict(friction_vel=float(friction_vel), dt=float(log.dt))
 
     def resid(p):
-        return np.asarray(_replay_flat(jnp.asarray(p, dtype), *args, **kw) - y)
+        return np.asarray(_replay_flat(jnp.asarray(p, dtype), *args, **kw))
 
     def jac(p):
         return np.asarray(_replay_jacobian(jnp.asarray(p, dtype), *args, **kw))
@@ -332,21 +363,25 @@ def replay_rms(
 def replayed(pi, log: Log, f: Filtered, *, friction_vel: float, window: float, cutoff: float):
     """(sample indices (m,), replayed angles (m, 2), measured angles (m, 2)) of every window."""
     wins = windows(log, f, window, cutoff)
-    q = replay_windows(
+    err = replay_errors(
         jnp.asarray(pi),
-        jnp.asarray(wins.q0),
-        jnp.asarray(wins.qd0),
-        jnp.asarray(wins.tau),
+        *(jnp.asarray(a) for a in (wins.q0, wins.qd0, wins.tau, wins.y)),
         friction_vel=float(friction_vel),
         dt=float(log.dt),
     )
     idx = (wins.start[:, None] + 1 + np.arange(wins.y.shape[1])[None, :]).ravel()
-    return idx, np.asarray(q).reshape(-1, 2), wins.y.reshape(-1, 2)
+    y = wins.y.reshape(-1, 2)
+    return idx, y + np.asarray(err).reshape(-1, 2), y
 
 
 def identified_arm(pi, arm: ArmParams = ArmParams()) -> ArmParams:
-    """``arm`` (its lengths, g and payload kept) with ``pi`` as base, friction and offset."""
-    pi = np.asarray(pi, float)
+    """``arm`` (its lengths, g and payload kept) with ``pi`` as base, friction and offset.
+
+    ``pi`` may be a JAX array (traced too: the replay differentiates through it); anything
+    else becomes a float NumPy array.
+    """
+    if not isinstance(pi, jax.Array):
+        pi = np.asarray(pi, float)
     return arm._replace(base=pi[:6], viscous=pi[6:8], coulomb=pi[8:10], tau_offset=pi[10:12])
 
 

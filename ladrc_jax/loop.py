@@ -299,8 +299,8 @@ def check_loop(options: LoopOptions, gains) -> None:
 def closed_loop(arm, gains, s: sc.Scenario, *, dt: float, options: LoopOptions = LoopOptions()):
     """The closed loop as a pair (init, step) of pure functions.
 
-    ``init(q0, noise0) -> (params, plant, ctrl)`` starts the plant at rest at ``q0``
-    (``params``: the controller's precomputed constants);
+    ``init(q0, noise0, qd0=None) -> (params, plant, ctrl)`` starts the plant at ``q0`` with
+    velocity ``qd0`` (at rest when None; ``params``: the controller's precomputed constants);
     ``step(params, plant, ctrl, inp: StepInput) -> (plant, ctrl, record: StepRecord)`` runs
     one period (sensor -> controller -> actuator -> dynamics -> integrator); the record's
     ``x`` is None and ``diverged`` False (the guard of ``run_loop`` fills them in).
@@ -312,9 +312,9 @@ def closed_loop(arm, gains, s: sc.Scenario, *, dt: float, options: LoopOptions =
     sense, act, fric = sc.sensor(s), sc.actuator(s), sc.friction_model(s, arm)
     b0 = gains.b0 if isinstance(gains, LADRCGains) else jnp.zeros(2, jnp.result_type(float))
 
-    def init(q0, noise0):
+    def init(q0, noise0, qd0=None):
         params, ctrl0 = controller.init(gains, sense(q0, noise0))
-        return params, PlantState(q0, jnp.zeros_like(q0)), ctrl0
+        return params, PlantState(q0, jnp.zeros_like(q0) if qd0 is None else qd0), ctrl0
 
     def step(params, plant, ctrl, inp: StepInput):
         y = sense(plant.q, inp.noise)
@@ -417,6 +417,7 @@ def run_loop(
     options: LoopOptions = LoopOptions(),
     remat: bool = False,
     segment: int | None = None,
+    start: PlantState | None = None,
 ):
     """Roll the guarded closed loop over the whole reference and reduce it.
 
@@ -444,6 +445,10 @@ def run_loop(
     segment : int, optional
         Run as checkpointed segments of this many steps (``_segmented_scan``); the reducer's
         per-step outputs are then dropped.
+    start : PlantState, optional
+        Initial plant state (q (2,) rad, qd (2,) rad/s); default at rest on the reference,
+        ``PlantState(reference.q[0], 0)``. The controller is initialised from the sensor's
+        reading of ``start.q``.
 
     Returns
     -------
@@ -467,7 +472,10 @@ def run_loop(
     dt = reference_dt(reference) if dt is None else float(dt)
     init, loop_step = closed_loop(arm, gains, scenario, dt=dt, options=options)
     xs = step_inputs(reference, scenario)
-    params, plant0, ctrl0 = init(reference.q[0], xs.noise[0])
+    if start is None:
+        params, plant0, ctrl0 = init(reference.q[0], xs.noise[0])
+    else:
+        params, plant0, ctrl0 = init(start.q, xs.noise[0], start.qd)
     carry0 = LoopCarry(plant0, ctrl0, jnp.array(False), jnp.array(-1))
     body = _guarded(arm, loop_step, params, reducer.update, options.diverge_threshold)
     if remat:

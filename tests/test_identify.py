@@ -1,5 +1,6 @@
 """Identification recovers a non-default arm from a noisy closed-loop log."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -13,7 +14,9 @@ from ladrc_jax.identify import (
     identify,
     least_squares,
     refine,
+    replay_errors,
     replay_rms,
+    windows,
 )
 from ladrc_jax.logs import Log, LogError, TrueArm, plant_accelerations, simulated_log
 from ladrc_jax.regressor import regressor, true_parameters
@@ -61,16 +64,76 @@ def test_short_windows_replay_near_noise_while_open_loop_replay_drifts(log):
     assert long > 3 * short
 
 
-def test_refinement_lowers_replay_error_and_stays_within_tolerance(log):
+@pytest.fixture(scope="module")
+def refined(log):
+    """The first 8 s of the log, its least squares and 6 evaluations of the refinement."""
     part = Log(log.t[:8001], log.q[:8001], log.tau[:8001], None, log.dt)
     ls, f = least_squares(part)
-    pi, se, rms0, rms = refine(ls.pi, part, f, max_nfev=6)
+    return part, ls, f, refine(ls.pi, part, f, max_nfev=6)
+
+
+def test_refinement_lowers_replay_error_and_stays_within_tolerance(refined):
+    _, _, _, (pi, se, rms0, rms) = refined
     assert rms < rms0
     # closed-loop output error with actuator noise is biased (docs/identification.md): the
     # refined parameters stay near, not nearer, the truth
     err = _rel(pi)
     assert np.all(err[:6] < 0.05) and np.all(err[6:10] < 0.10), err
     assert se.shape == (12,) and np.all(se > 0)
+
+
+@jax.jit
+def _rk4_replay_errors(pi, q0, qd0, tau, y):
+    """Independent of the loop engine: RK4 of ``plant_accelerations`` (the log simulator's
+    plant) over each window, every torque row held over one 1 ms period, minus ``y``."""
+    dt = 1e-3
+
+    def f(x, u):
+        return jnp.concatenate([x[2:], plant_accelerations(pi, 0.01, x[:2], x[2:], u)])
+
+    def step(x, u):
+        k1 = f(x, u)
+        k2 = f(x + dt / 2 * k1, u)
+        k3 = f(x + dt / 2 * k2, u)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + f(x + dt * k3, u))
+        return x, x[:2]
+
+    def window(q0, qd0, tau, y):
+        return jax.lax.scan(step, jnp.concatenate([q0, qd0]), tau)[1] - y
+
+    return jax.vmap(window)(q0, qd0, tau, y)
+
+
+def test_engine_replay_and_refinement_equal_an_independent_rk4_replay(refined):
+    # the replay runs on the loop engine (replay controller, start with velocity, reducer of
+    # the simulation error); an RK4 scan of its own gives the same errors, Jacobian and
+    # Levenberg-Marquardt result to round-off
+    from scipy.optimize import least_squares as lsq
+
+    part, ls, f, (pi, se, rms0, rms) = refined
+    wins = windows(part, f, 0.2, 10.0)
+    arrays = tuple(jnp.asarray(a) for a in (wins.q0, wins.qd0, wins.tau, wins.y))
+    assert np.all(np.abs(wins.qd0).max(axis=0) > 0.1)  # windows start in motion
+    kw = dict(friction_vel=0.01, dt=1e-3)
+    err = replay_errors(jnp.asarray(ls.pi), *arrays, **kw)
+    want = _rk4_replay_errors(jnp.asarray(ls.pi), *arrays)
+    assert float(jnp.max(jnp.abs(want))) > 1e-4  # errors of the size of the noise, not zeros
+    np.testing.assert_allclose(np.asarray(err), np.asarray(want), rtol=0, atol=1e-13)
+
+    def resid(p):
+        return np.asarray(_rk4_replay_errors(jnp.asarray(p), *arrays)).ravel()
+
+    jac_ref = jax.jit(jax.jacfwd(lambda p: _rk4_replay_errors(p, *arrays).ravel()))
+    sol = lsq(
+        resid,
+        ls.pi,
+        jac=lambda p: np.asarray(jac_ref(jnp.asarray(p))),
+        method="lm",
+        x_scale="jac",
+        max_nfev=6,
+    )
+    np.testing.assert_allclose(pi, sol.x, rtol=1e-10, atol=0)
+    np.testing.assert_allclose(rms, np.sqrt(np.mean(sol.fun**2)), rtol=1e-10)
 
 
 def test_rank_deficient_log_names_the_parameters():
@@ -112,7 +175,12 @@ def test_gains_tuned_on_the_identified_arm_track_the_true_arm_within_5_percent(l
     ident = identified_arm(ls.pi, lj.ArmParams())
     true_arm = identified_arm(PI, lj.ArmParams())  # ROD with FRICTION, one compiled rollout
     plan = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
-    obj = make_objective(ident, ("nominal",), plan=plan, config=ObjectiveConfig(integrator="euler"))
+    obj = make_objective(
+        ident,
+        ("nominal",),
+        plan=plan,
+        config=ObjectiveConfig(loop=lj.LoopOptions(integrator="euler")),
+    )
     lad, _ = lj.paper_gains()
     h = fit(obj, lad, steps=3, mode="forward")
     assert h.final_objective < 0.9 * h.objective[0]
