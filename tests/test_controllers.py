@@ -75,5 +75,18 @@ def test_make_controller_dispatches_on_gains_type():
     _, pid_state = make_controller(pid, 1e-3).init(pid, y0)
     assert isinstance(lad_state, lj.LADRCState) and isinstance(pid_state, lj.PIDState)
     np.testing.assert_allclose(lad_state.z[:, 0], y0)  # the observer starts at the sample
-    with pytest.raises(TypeError, match="LADRCGains or PIDGains"):
+    with pytest.raises(TypeError, match="LADRCGains, PIDGains or ReplayTorques"):
         make_controller((1.0, 2.0), 1e-3)
+
+
+def test_replay_controller_plays_the_logged_rows_through_the_actuator():
+    u_log = jnp.array([[0.5, -3.0], [2.5, 1.0], [-0.1, 0.2]])
+    ctrl = make_controller(lj.ReplayTorques(u_log), 1e-3)
+    params, k = ctrl.init(lj.ReplayTorques(u_log), jnp.zeros(2))
+    played = []
+    for _ in range(3):  # measurement and reference are ignored
+        k, u, z = ctrl.step(params, k, jnp.ones(2), None, lambda c: (jnp.clip(c, -2, 2), False))
+        played.append(u)
+        assert z.shape == (2, 3) and not np.any(np.asarray(z))
+    np.testing.assert_array_equal(np.stack(played), np.clip(np.asarray(u_log), -2, 2))
+    assert int(k) == 3
