@@ -227,7 +227,8 @@ def analyze_with_figures(arm, gains, dt: float, eso: str = "zoh", payloads=None,
         "config": {"controller": kind, "eso": eso if kind == "ladrc" else None,
                    "dt": float(dt), "plant": "exact (zero-order hold of y'' = b u)",
                    "payloads": env.payload.tolist(), "theta2": env.theta2.tolist(),
-                   "arm": {k: np.asarray(v, float).tolist() for k, v in arm._asdict().items()},
+                   "arm": {k: None if v is None else np.asarray(v, float).tolist()
+                           for k, v in arm._asdict().items()},
                    "n_grid": mg.N_GRID, "units": UNITS, "nulls": NULLS,
                    "wall_time_s": time.perf_counter() - t0},
     }

@@ -333,7 +333,8 @@ def run(args) -> int:
         "config": {"scenarios": list(objective.names), "weights": objective.weights._asdict(),
                    "objective": dict(dataclasses.asdict(objective.config), dt=objective.dt),
                    "plan": objective.plan._asdict(), "n_steps": objective.n_steps,
-                   "arm": {k: np.asarray(v, float).tolist() for k, v in arm._asdict().items()},
+                   "arm": {k: None if v is None else np.asarray(v, float).tolist()
+                           for k, v in arm._asdict().items()},
                    "lr": args.lr, "seed": args.seed, "resumed": bool(args.resume),
                    "dtype": str(np.asarray(hist.theta).dtype)},
         "figures": fig_names,
