@@ -9,6 +9,7 @@ import ladrc_jax as lj
 from ladrc_jax import scenarios as sc
 from ladrc_jax.excitation import FourierPlan, fourier_reference, rest_start
 from ladrc_jax.identify import (
+    _replay_jacobian,
     centred_torque,
     identified_arm,
     identify,
@@ -124,6 +125,12 @@ def test_engine_replay_and_refinement_equal_an_independent_rk4_replay(refined):
         return np.asarray(_rk4_replay_errors(jnp.asarray(p), *arrays)).ravel()
 
     jac_ref = jax.jit(jax.jacfwd(lambda p: _rk4_replay_errors(p, *arrays).ravel()))
+    np.testing.assert_allclose(
+        np.asarray(_replay_jacobian(jnp.asarray(ls.pi), *arrays, **kw)),
+        np.asarray(jac_ref(jnp.asarray(ls.pi))),
+        rtol=1e-9,
+        atol=1e-12,
+    )
     sol = lsq(
         resid,
         ls.pi,
