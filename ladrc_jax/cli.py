@@ -546,6 +546,9 @@ def _run_analyze(args) -> int:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from ladrc_jax.compile_cache import cli_compilation_cache
+
+    cli_compilation_cache()  # before the first compilation (README: compilation cache)
     try:
         return int(args.func(args) or 0)
     except (UsageError, ValueError) as exc:

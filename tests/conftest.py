@@ -1,5 +1,22 @@
-"""Tests run in float64 (gradient checks against finite differences need it)."""
+"""Tests run in float64 (gradient checks against finite differences need it), with one
+persistent compilation cache for the session: the in-process tests and the command-line
+subprocesses they start (which inherit ``LADRC_JAX_CACHE``) load a program compiled once."""
+
+import os
+import shutil
+import tempfile
 
 import jax
 
+from ladrc_jax.compile_cache import CACHE_ENV, enable_compilation_cache
+
 jax.config.update("jax_enable_x64", True)
+
+_CACHE = tempfile.mkdtemp(prefix="ladrc_jax_test_cache_")
+os.environ[CACHE_ENV] = _CACHE
+os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
+enable_compilation_cache(_CACHE)
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(_CACHE, ignore_errors=True)

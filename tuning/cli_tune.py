@@ -127,11 +127,18 @@ def _drop(a: float, b: float):
 
 
 def run(args) -> int:
+    from tuning.progress import Progress
+
+    t0 = time.perf_counter()
+    with Progress(args.iterations, f"tune {args.controller}", t0=t0) as bar:
+        return _run(args, bar, t0)
+
+
+def _run(args, bar, t0) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
     import jax.numpy as jnp
-    from tqdm import tqdm
 
     import ladrc_jax as lj
     from ladrc_jax.cli import UsageError
@@ -145,7 +152,6 @@ def run(args) -> int:
     from tuning.parameterization import check_start, default_limit, parameterization
     from tuning.pareto import effort_scales, pareto_front
 
-    t0 = time.perf_counter()
     out = Path(args.out)
     ckpt = out / CHECKPOINT
     if args.resume and not ckpt.exists():
@@ -174,6 +180,7 @@ def run(args) -> int:
     # repeated runs in one process reuse the objectives (and so their compiled programs)
     key = (type(arm)(*(None if x is None else np.asarray(x, float) for x in arm)),
            tuple(args.scenarios), args.seed, plan, config, constraints, str(args.plan))
+    bar.stage("building the objective")
     cached = memoised("tune objectives", key, objectives)
     objective, heldout = cached["objective"], cached["heldout"]
     lad, pid = start_gains(args.gains)
@@ -190,6 +197,7 @@ def run(args) -> int:
         except ConstraintError as e:
             raise UsageError(f"{kind}: {e}") from None
 
+    bar.stage("checking the start against the loop constraints")
     param, limit = setup(args.controller, init)
     start = feasible_start(args.controller, init, param, limit)
     start = type(start)(*(jnp.asarray(f) for f in start))
@@ -198,26 +206,21 @@ def run(args) -> int:
             "armature": np.asarray(arm.armature, float).tolist(), "plan": plan._asdict(),
             "integrator": args.integrator, "eso": args.eso}
 
-    bar = tqdm(total=args.iterations, desc=f"tune {args.controller}", unit="it",
-               file=sys.stderr, disable=None, dynamic_ncols=True)
-
     def progress(i, info):
         g = param.to_gains(jnp.asarray(info["theta"][0]))
-        bar.set_postfix_str(f"J={float(info['objective'][0]):.4g} {_gains_text(param, g)}",
-                            refresh=False)
-        bar.update(i - bar.n)
+        bar.update(i, f"J={float(info['objective'][0]):.4g} {_gains_text(param, g)}")
 
     try:
         hist = fit(objective, start, default_optimizer(args.lr), args.iterations, param=param,
                    mode=args.mode, limit=limit, on_unstable="refuse", checkpoint=ckpt,
                    checkpoint_every=args.checkpoint_every, resume=args.resume,
-                   callback=progress, meta=meta)
+                   callback=progress, meta=meta, stage=bar.stage)
     except KeyboardInterrupt:
         bar.close()
         print(f"ladrc-jax tune: interrupted; state saved in {ckpt}; continue with --resume",
               file=sys.stderr)
         return 130
-    bar.update(hist.iterations - bar.n)
+    bar.update(hist.iterations)
     bar.close()
     t_fit = float(hist.wall_time_s[-1])
     final = hist.final_gains

@@ -193,11 +193,15 @@ def _compile_value(objective, param):
     return memoised("fit value", (objective, param), build)
 
 
-def _time(fn, *args, repeats: int = 2) -> tuple[float, float]:
-    """(first-call seconds incl. compile, best of ``repeats`` later calls)."""
+def _time(fn, *args, repeats: int = 2, stage=None, name="") -> tuple[float, float]:
+    """(first-call seconds incl. compile, best of ``repeats`` later calls); ``stage(text)``
+    is told of the compilation and of the timing."""
+    stage = stage or (lambda text: None)
+    stage(f"compiling the {name}")
     t0 = time.perf_counter()
     jax.block_until_ready(fn(*args))
     first = time.perf_counter() - t0
+    stage(f"timing the {name}")
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -213,8 +217,9 @@ def batch_tree(tree, k: int, dtype):
 
 
 def measure_costs(objective: Objective, param: Parameterization, theta, weights=None,
-                  modes=("forward", "reverse"), limit=None) -> dict:
-    """Measured seconds of one value and one gradient evaluation per mode.
+                  modes=("forward", "reverse"), limit=None, stage=None) -> dict:
+    """Measured seconds of one value and one gradient evaluation per mode (``stage(text)``,
+    if given, is told what is compiled and timed).
 
     Returns
     -------
@@ -226,10 +231,10 @@ def measure_costs(objective: Objective, param: Parameterization, theta, weights=
                    theta.dtype)
     out = {"compile": {}}
     out["compile"]["value"], out["value"] = _time(_compile_value(objective, param), theta, w,
-                                                  repeats=5)
+                                                  repeats=5, stage=stage, name="objective")
     for m in modes:
         out["compile"][m], out[m] = _time(_compile_eval(objective, param, m, limit), theta, w,
-                                          repeats=3)
+                                          repeats=3, stage=stage, name=f"{m} gradient")
     s = objective.n_scenarios
     out["rollouts_per_value"] = float(s)
     out["rollouts_per_grad"] = {m: s * out[m] / out["value"] for m in modes}
@@ -329,15 +334,17 @@ def _load(path, fingerprint, opt_template, dtype):
 
 def run_members(objective: Objective, param: Parameterization, theta0, weights_batched, optimizer,
          steps: int, *, mode: str, limit, rollouts_per_grad, checkpoint, checkpoint_every,
-         resume, callback, min_scale, meta):
+         resume, callback, min_scale, meta, stage=None):
     """The tuning loop of ``fit`` over K members at once (``weights_batched``: leaves with
     leading axis K, ``theta0`` (K, n)); ``pareto_front`` runs it with K effort weights.
 
     Returns
     -------
     (records: {key: (iterations + 1, K, ...) array}, mode, rollouts per gradient,
-    stop reason); ``history_of`` turns them into a ``History``.
+    stop reason); ``history_of`` turns them into a ``History``. ``stage(text)``, if given, is
+    told when compiling, timing and iterating begin.
     """
+    stage = stage or (lambda text: None)
     theta0 = jnp.atleast_2d(jnp.asarray(theta0, jnp.result_type(float)))
     k, dtype = theta0.shape[0], theta0.dtype
     w = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), weights_batched)
@@ -355,7 +362,7 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
     if mode == "auto":
         first = jax.tree_util.tree_map(lambda x: x[0], w)
         mode = choose_mode(measure_costs(objective, param, theta0[:1], first,
-                                         ("forward", "reverse"), limit))
+                                         ("forward", "reverse"), limit, stage))
     if rollouts_per_grad is None:
         rollouts_per_grad = gradient_cost(mode, param.n, objective.n_scenarios)
     rollouts_per_grad = float(rollouts_per_grad)
@@ -378,6 +385,7 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
         st = saved
         t_start -= st.elapsed
     else:
+        stage(f"compiling the {mode} gradient")
         v, g, r = evaluate(theta0, w)
         if not bool(np.all(np.asarray(accept_fn(v, g, r, theta0)))):
             raise ValueError(
@@ -389,6 +397,7 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
                         k * rollouts_per_grad, time.perf_counter() - t_start, rec)
         _record(rec, st, np.ones(k, bool), np.ones(k))
     stop_reason = "steps"
+    stage("iterating")
     try:
         while st.iteration < steps:
             if bool(np.all(np.asarray(st.scale) < min_scale)):
@@ -458,7 +467,7 @@ def fit(objective: Objective, init, optimizer=None, steps: int = 200, *,
         on_unstable: str = "refuse", rollouts_per_grad: float | None = None,
         checkpoint=None, checkpoint_every: int = 10, resume: bool = False,
         callback: Callable | None = None, min_scale: float = 1e-6,
-        meta: dict | None = None) -> History:
+        meta: dict | None = None, stage: Callable | None = None) -> History:
     """Tune gains by gradient descent on ``objective`` (module docstring for the loop).
 
     Parameters
@@ -484,6 +493,7 @@ def fit(objective: Objective, init, optimizer=None, steps: int = 200, *,
     callback : ``callback(iteration, info)`` after each iteration (progress bars).
     min_scale : stop when the step scale falls below this.
     meta : JSON-able dict that must match on resume (e.g. the command-line settings).
+    stage : ``stage(text)`` when compiling, timing and iterating begin (progress displays).
 
     Returns
     -------
@@ -509,7 +519,7 @@ def fit(objective: Objective, init, optimizer=None, steps: int = 200, *,
         objective, param, theta0, wb, optimizer, int(steps), mode=mode, limit=limit,
         rollouts_per_grad=rollouts_per_grad, checkpoint=checkpoint,
         checkpoint_every=int(checkpoint_every), resume=resume, callback=callback,
-        min_scale=min_scale, meta=meta)
+        min_scale=min_scale, meta=meta, stage=stage)
     return history_of(param, recs, mode, rpg, stop, squeeze=True)
 
 

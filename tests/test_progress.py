@@ -1,0 +1,50 @@
+"""The progress display: stages at once, refreshes while nothing happens, lines off a tty."""
+
+import io
+import time
+
+import pytest
+
+from tuning.progress import Progress
+
+
+def test_stages_are_shown_at_once_and_refreshed_in_a_log():
+    s = io.StringIO()
+    with Progress(20, "tune x", stream=s, tty=False, interval=0.05) as p:
+        p.stage("compiling the forward gradient")
+        time.sleep(0.4)  # a compilation: no update comes
+        p.update(1, "J=1")
+        time.sleep(0.1)
+        p.update(11, "J=0.5")
+    lines = s.getvalue().splitlines()
+    assert lines[0].startswith("tune x: compiling the forward gradient (")
+    assert sum("compiling" in ln for ln in lines) >= 3  # refreshed while compiling
+    first = next(ln for ln in lines if "iterating" in ln)
+    assert "1/20" in first and "J=1" in first and "it/s" not in first
+    assert "11/20" in lines[-1] and "it/s" in lines[-1] and "J=0.5" in lines[-1]
+    rate = float(lines[-1].split(", ")[1].split(" it/s")[0])
+    assert 0 < rate < 10 / 0.1  # 10 iterations in at least 0.1 s
+
+
+def test_nothing_is_printed_by_a_command_that_fails_at_once():
+    s = io.StringIO()
+    with pytest.raises(RuntimeError):
+        with Progress(5, "tune x", stream=s, tty=False, interval=10.0):
+            raise RuntimeError("bad argument")
+    assert s.getvalue() == ""
+
+
+def test_terminal_line_is_rewritten_in_place_and_ended():
+    s = io.StringIO()
+    p = Progress(3, "tune x", stream=s, tty=True, interval=10.0)
+    p.stage("timing the objective")
+    p.update(1)
+    p.close()
+    p.close()  # twice: nothing more
+    out = s.getvalue()
+    assert out.count("\r") == 3 and out.endswith("\n") and out.count("\n") == 1
+
+
+def test_interval_must_be_positive():
+    with pytest.raises(ValueError, match="interval"):
+        Progress(3, "x", stream=io.StringIO(), interval=0.0)

@@ -1,0 +1,119 @@
+"""A progress display for long commands that says what it is doing from the first second.
+
+``Progress(total, desc)`` shows one status line, ``DESC: STAGE [i/N, r it/s] (t s) POSTFIX``:
+the stage ("preparing", "compiling the forward gradient", "timing", "iterating"), the
+iteration count and rate once iterating, and the elapsed time. A background thread refreshes
+it while nothing else happens (during a compilation no callback runs). The first line
+appears at the first stage change or refresh, so a command that fails at once prints only
+its error.
+
+- on a terminal the line is rewritten in place every ``TTY_INTERVAL_S`` seconds;
+- otherwise (a log file, a pipe, CI) a new line is printed at every stage change, at the
+  first iteration, and every ``LOG_INTERVAL_S`` seconds.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+__all__ = ["Progress", "TTY_INTERVAL_S", "LOG_INTERVAL_S"]
+
+TTY_INTERVAL_S = 0.5
+LOG_INTERVAL_S = 5.0
+
+
+class Progress:
+    """Status line of a staged, iterating command (module docstring).
+
+    Parameters
+    ----------
+    total : number of iterations of the "iterating" stage.
+    desc : prefix of every line, e.g. "tune ladrc".
+    stream : text stream (default ``sys.stderr``).
+    tty : rewrite in place (True) or print lines (False); default ``stream.isatty()``.
+    interval : seconds between refreshes; default by ``tty``.
+    t0 : ``time.perf_counter()`` value the elapsed time counts from (default: now).
+    """
+
+    def __init__(self, total: int, desc: str, stream=None, tty: bool | None = None,
+                 interval: float | None = None, t0: float | None = None):
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)()) if tty is None else tty
+        self.interval = (TTY_INTERVAL_S if self.tty else LOG_INTERVAL_S) if interval is None \
+            else float(interval)
+        if not self.interval > 0:
+            raise ValueError(f"interval={interval} is out of range; allowed (0, inf)")
+        self.total, self.desc = int(total), desc
+        self.t0 = time.perf_counter() if t0 is None else float(t0)
+        self.stage_name, self.n, self.postfix = "preparing", 0, ""
+        self.t_first = None  # time of the first iteration
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._shown = False
+        self._thread = threading.Thread(target=self._refresh, daemon=True)
+        self._thread.start()
+
+    def line(self) -> str:
+        """The current status line."""
+        t = time.perf_counter() - self.t0
+        parts = [f"{self.desc}: {self.stage_name}"]
+        if self.n:
+            rate = ""
+            if self.n > 1 and self.t_first is not None and t > self.t_first:
+                rate = f", {(self.n - 1) / (t - self.t_first):.1f} it/s"
+            parts.append(f"{self.n}/{self.total}{rate}")
+        parts.append(f"({t:.1f} s)")
+        if self.postfix:
+            parts.append(self.postfix)
+        return " ".join(parts)
+
+    def _emit(self) -> None:
+        with self._lock:
+            text = self.line()
+            if self.tty:
+                self.stream.write("\r\x1b[K" + text)
+            else:
+                self.stream.write(text + "\n")
+            self.stream.flush()
+            self._shown = True
+
+    def _refresh(self) -> None:
+        while not self._stop.wait(self.interval):
+            self._emit()
+
+    def stage(self, name: str) -> None:
+        """Start a stage: shown at once."""
+        self.stage_name = name
+        self._emit()
+
+    def update(self, n: int, postfix: str = "") -> None:
+        """Iteration ``n`` done; the first one is shown at once."""
+        first = self.n == 0 and n > 0
+        if first:
+            self.t_first = time.perf_counter() - self.t0
+            self.stage_name = "iterating"
+        self.n, self.postfix = int(n), postfix
+        if first:
+            self._emit()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop refreshing and print the last state (ending the terminal line); nothing when
+        nothing was shown (a command that failed at once prints only its error)."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._thread.join()
+        if not self._shown:
+            return
+        self._emit()
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
