@@ -23,8 +23,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["CACHE_ENV", "MIN_COMPILE_TIME_S", "default_cache_dir", "enable_compilation_cache",
-           "cli_compilation_cache"]
+__all__ = [
+    "CACHE_ENV",
+    "MIN_COMPILE_TIME_S",
+    "default_cache_dir",
+    "enable_compilation_cache",
+    "cli_compilation_cache",
+]
 
 CACHE_ENV = "LADRC_JAX_CACHE"
 MIN_COMPILE_TIME_S = 0.1  # programs that compile faster are not written
@@ -44,8 +49,9 @@ def enable_compilation_cache(path=None, min_compile_time_s: float = MIN_COMPILE_
     than ``min_compile_time_s`` seconds are not written. Returns the directory.
     """
     if not (min_compile_time_s >= 0):
-        raise ValueError(f"min_compile_time_s={min_compile_time_s} is out of range;"
-                         " allowed [0, inf)")
+        raise ValueError(
+            f"min_compile_time_s={min_compile_time_s} is out of range; allowed [0, inf)"
+        )
     import jax
 
     path = Path(default_cache_dir() if path is None else path).expanduser()

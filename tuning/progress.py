@@ -37,12 +37,22 @@ class Progress:
     t0 : ``time.perf_counter()`` value the elapsed time counts from (default: now).
     """
 
-    def __init__(self, total: int, desc: str, stream=None, tty: bool | None = None,
-                 interval: float | None = None, t0: float | None = None):
+    def __init__(
+        self,
+        total: int,
+        desc: str,
+        stream=None,
+        tty: bool | None = None,
+        interval: float | None = None,
+        t0: float | None = None,
+    ):
         self.stream = sys.stderr if stream is None else stream
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)()) if tty is None else tty
-        self.interval = (TTY_INTERVAL_S if self.tty else LOG_INTERVAL_S) if interval is None \
+        self.interval = (
+            (TTY_INTERVAL_S if self.tty else LOG_INTERVAL_S)
+            if interval is None
             else float(interval)
+        )
         if not self.interval > 0:
             raise ValueError(f"interval={interval} is out of range; allowed (0, inf)")
         self.total, self.desc = int(total), desc

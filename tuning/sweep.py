@@ -25,7 +25,10 @@ call ``sweep`` with the same arguments in every process. The mesh spans ``jax.de
 i.e. all processes' devices; each process fills only its addressable shards
 (``jax.make_array_from_callback``) and the results are gathered to every process with
 ``jax.experimental.multihost_utils.process_allgather``; write files from process 0 only
-(``jax.process_index() == 0``).
+(``jax.process_index() == 0``). On CPUs the processes need
+``jax.config.update("jax_cpu_collectives_implementation", "gloo")`` first;
+``python -m tuning.sweep_multihost`` runs 2 local processes this way and checks the result is
+bit-identical to one process.
 """
 
 from __future__ import annotations
