@@ -71,10 +71,15 @@ def test_forward_and_reverse_gradients_agree_with_finite_differences(problem):
 
 def test_fit_lowers_the_objective_and_records_the_history(problem):
     obj, p, lim = problem
-    seen = []
+    seen, stages = [], []
     h = fit(obj, LAD, steps=8, param=p, limit=lim, mode="auto",
-            callback=lambda i, info: seen.append(i))
+            callback=lambda i, info: seen.append(i), stage=stages.append)
     assert h.mode in ("forward", "reverse") and h.stop_reason == "steps"
+    # auto mode: each program compiled, then timed, before the run iterates
+    assert stages[:6] == [f"{w} the {n}" for n in ("objective", "forward gradient",
+                                                   "reverse gradient")
+                          for w in ("compiling", "timing")]
+    assert stages[-1] == "iterating"
     assert h.objective.shape == (9,) and h.theta.shape == (9, 6) and h.gains.wc.shape == (9, 2)
     assert seen == list(range(1, 9))
     assert h.final_objective < 0.8 * h.objective[0]

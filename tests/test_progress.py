@@ -48,3 +48,18 @@ def test_terminal_line_is_rewritten_in_place_and_ended():
 def test_interval_must_be_positive():
     with pytest.raises(ValueError, match="interval"):
         Progress(3, "x", stream=io.StringIO(), interval=0.0)
+
+
+def test_quiet_stages_stay_off_a_log_and_an_error_clears_the_terminal_line():
+    log, term = io.StringIO(), io.StringIO()
+    with pytest.raises(ValueError):
+        with Progress(5, "tune x", stream=log, tty=False, interval=0.01) as p:
+            p.stage("building the objective", quiet=True)
+            time.sleep(0.1)
+            raise ValueError("bogus scenario")
+    assert log.getvalue() == ""
+    with pytest.raises(ValueError):
+        with Progress(5, "tune x", stream=term, tty=True, interval=10.0) as p:
+            p.stage("building the objective", quiet=True)
+            raise ValueError("bogus scenario")
+    assert "building" in term.getvalue() and term.getvalue().endswith("\r\x1b[K")

@@ -180,7 +180,7 @@ def _run(args, bar, t0) -> int:
     # repeated runs in one process reuse the objectives (and so their compiled programs)
     key = (type(arm)(*(None if x is None else np.asarray(x, float) for x in arm)),
            tuple(args.scenarios), args.seed, plan, config, constraints, str(args.plan))
-    bar.stage("building the objective")
+    bar.stage("building the objective", quiet=True)
     cached = memoised("tune objectives", key, objectives)
     objective, heldout = cached["objective"], cached["heldout"]
     lad, pid = start_gains(args.gains)
@@ -197,7 +197,7 @@ def _run(args, bar, t0) -> int:
         except ConstraintError as e:
             raise UsageError(f"{kind}: {e}") from None
 
-    bar.stage("checking the start against the loop constraints")
+    bar.stage("checking the start against the loop constraints", quiet=True)
     param, limit = setup(args.controller, init)
     start = feasible_start(args.controller, init, param, limit)
     start = type(start)(*(jnp.asarray(f) for f in start))

@@ -9,7 +9,9 @@ its error.
 
 - on a terminal the line is rewritten in place every ``TTY_INTERVAL_S`` seconds;
 - otherwise (a log file, a pipe, CI) a new line is printed at every stage change, at the
-  first iteration, and every ``LOG_INTERVAL_S`` seconds.
+  first iteration, and every ``LOG_INTERVAL_S`` seconds; "quiet" stages (the checks before
+  the work, which may end in a one-line error) are shown on a terminal only, and a terminal
+  line is cleared when the command fails, so an error stays the only line.
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ class Progress:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._shown = False
+        self._quiet = False
         self._thread = threading.Thread(target=self._refresh, daemon=True)
         self._thread.start()
 
@@ -80,6 +83,8 @@ class Progress:
         return " ".join(parts)
 
     def _emit(self) -> None:
+        if self._quiet and not self.tty:
+            return
         with self._lock:
             text = self.line()
             if self.tty:
@@ -93,9 +98,10 @@ class Progress:
         while not self._stop.wait(self.interval):
             self._emit()
 
-    def stage(self, name: str) -> None:
-        """Start a stage: shown at once."""
-        self.stage_name = name
+    def stage(self, name: str, quiet: bool = False) -> None:
+        """Start a stage: shown at once. A ``quiet`` stage (one that may still end in a
+        one-line error, e.g. argument checks) is shown on a terminal only."""
+        self.stage_name, self._quiet = name, bool(quiet)
         self._emit()
 
     def update(self, n: int, postfix: str = "") -> None:
@@ -111,7 +117,13 @@ class Progress:
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, kind, value, tb) -> None:
+        if kind is not None and self.tty and self._shown:  # leave the error on its own
+            self._stop.set()
+            self._thread.join()
+            self.stream.write("\r\x1b[K")
+            self.stream.flush()
+            return
         self.close()
 
     def close(self) -> None:
