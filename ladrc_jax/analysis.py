@@ -19,6 +19,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from ladrc_jax.precision import float64 as _x64
+
 POINT_KEYS = ("joint", "theta2", "payload", "b", "stable", "gain_margin_up_db",
               "gain_margin_down_db", "phase_margin_deg", "delay_margin_s",
               "delay_margin_samples", "ms", "crossover_rad_s", "noise_to_torque")
@@ -41,17 +43,6 @@ UNITS = {
 }
 NULLS = ("unstable point: every margin null; stable point: null = no such crossover (upper or"
          " lower gain margin unbounded, or no gain crossover for the phase and delay margins)")
-
-
-def _x64():
-    """Context in which JAX computes in float64 (the analysis needs it at T = 1 ms)."""
-    import jax
-
-    if hasattr(jax, "enable_x64"):
-        return jax.enable_x64(True)
-    from jax.experimental import enable_x64  # JAX < 0.8
-
-    return enable_x64()
 
 
 @lru_cache(maxsize=None)

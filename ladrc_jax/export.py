@@ -34,6 +34,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ladrc_jax.errors import InputError
+from ladrc_jax.precision import float64 as _x64
+
 CONTROL_HINT = 'pip install "ladrc-jax[control]"'
 REF_INPUTS = ("r", "rd", "rdd")
 UNITS = {
@@ -66,24 +69,13 @@ def _control():
     return control
 
 
-def _x64():
-    """Context in which JAX computes in float64, whatever the process default."""
-    import jax
-
-    if hasattr(jax, "enable_x64"):
-        return jax.enable_x64(True)
-    from jax.experimental import enable_x64  # JAX < 0.8
-
-    return enable_x64()
-
-
 def _joint(x, joint):
     return float(np.broadcast_to(np.asarray(x, float), (2,))[joint])
 
 
 def _check_joint(joint):
     if joint not in (0, 1):
-        raise ValueError(f"joint={joint!r} is not allowed; choose 0 or 1")
+        raise InputError(f"joint={joint!r} is not allowed; choose 0 or 1")
 
 
 def ladrc_matrices(gains, joint: int, dt: float, eso: str = "zoh") -> dict:
@@ -99,7 +91,7 @@ def ladrc_matrices(gains, joint: int, dt: float, eso: str = "zoh") -> dict:
     if not isinstance(gains, LADRCGains):
         raise TypeError(f"gains must be LADRCGains, got {type(gains).__name__}")
     if eso not in ESO_METHODS:
-        raise ValueError(f"eso={eso!r} is not allowed; choose one of {ESO_METHODS}")
+        raise InputError(f"eso={eso!r} is not allowed; choose one of {ESO_METHODS}")
     _check_joint(joint)
     check_gains(gains)
     wc, wo, b0 = (_joint(x, joint) for x in gains[:3])
@@ -151,7 +143,7 @@ def plant_matrices(b: float, dt: float, plant: str = "exact"):
     from ladrc_jax.margins import PLANTS
 
     if plant not in PLANTS:
-        raise ValueError(f"plant={plant!r} is not allowed; choose one of {PLANTS}")
+        raise InputError(f"plant={plant!r} is not allowed; choose one of {PLANTS}")
     T = float(dt)
     Bq = {"exact": T * T / 2, "euler": 0.0, "semi_implicit": T * T}[plant]
     return (np.array([[1.0, T], [0.0, 1.0]]), np.array([[Bq * b], [T * b]]),
@@ -331,7 +323,7 @@ def _signals(coeffs, y, r, rd, rdd):
     arrs = [a[:, None] if a.ndim == 1 else a for a in arrs]
     for name, a in zip(("y", "r", "rd", "rdd"), arrs, strict=True):
         if a.ndim != 2 or a.shape != arrs[0].shape or a.shape[1] != n_j:
-            raise ValueError(f"{name}: shape {a.shape} is not allowed; expected (n, {n_j}),"
+            raise InputError(f"{name}: shape {a.shape} is not allowed; expected (n, {n_j}),"
                              " the same for y, r, rd, rdd")
     return arrs
 

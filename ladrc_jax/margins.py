@@ -61,6 +61,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladrc_jax.errors import InputError
 from ladrc_jax.observer import ESO_METHODS, discrete_eso
 from ladrc_jax.params import LADRCGains, PIDGains
 
@@ -150,7 +151,7 @@ def plant_ss(b, dt, plant: str = "exact") -> SISO:
     and ``"semi_implicit"`` the semi-implicit Euler step, as ``simulate``'s integrators.
     """
     if plant not in PLANTS:
-        raise ValueError(f"plant={plant!r} is not allowed; choose one of {PLANTS}")
+        raise InputError(f"plant={plant!r} is not allowed; choose one of {PLANTS}")
     b, T = _f(b, dt)
     one, zero = jnp.ones_like(b), jnp.zeros_like(b)
     A = jnp.stack([jnp.stack([one, T + zero]), jnp.stack([zero, one])])
@@ -162,7 +163,7 @@ def plant_ss(b, dt, plant: str = "exact") -> SISO:
 def ladrc_ss(wc, wo, b0, dt, eso: str = "zoh", alpha=(3.0, 3.0, 1.0)) -> SISO:
     """LADRC of one joint from y to u with r = 0 (module docstring), 3 states."""
     if eso not in ESO_METHODS:
-        raise ValueError(f"eso={eso!r} is not allowed; choose one of {ESO_METHODS}")
+        raise InputError(f"eso={eso!r} is not allowed; choose one of {ESO_METHODS}")
     wc, wo, b0, dt = _f(wc, wo, b0, dt)
     Phi, Gu, Gy = discrete_eso(wo, b0, dt, eso, alpha)
     K = -jnp.stack([wc**2, 2 * wc, jnp.ones_like(wc)]) / b0

@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from ladrc_jax.errors import InputError
+
 ESO_METHODS = ("zoh", "euler", "euler_delayed")
 
 
@@ -84,7 +86,7 @@ def discrete_eso(wo, b0, dt, method="zoh", alpha=(3.0, 3.0, 1.0)):
     Phi (..., 3, 3), Gamma_u (..., 3), Gamma_y (..., 3).
     """
     if method not in ESO_METHODS:
-        raise ValueError(f"eso={method!r} is not allowed; choose one of {ESO_METHODS}")
+        raise InputError(f"eso={method!r} is not allowed; choose one of {ESO_METHODS}")
     wo = _as_float(wo)
     b0 = jnp.asarray(b0, dtype=wo.dtype) + jnp.zeros_like(wo)
     if method == "zoh":

@@ -16,6 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladrc_jax.errors import InputError, InputTypeError
+
 # Reflected motor + reducer inertia that makes the true input gains (M^-1)_11 and
 # (M^-1)_22 of the Table 2 arm equal Table 1's b0 = (20, 55) at theta2 = 90 deg
 # (see ``armature_for_gains`` and docs/model.md, "Input gains and the armature").
@@ -109,7 +111,7 @@ def paper_gains(which: str = "simulation") -> tuple[LADRCGains, PIDGains]:
     (LADRCGains, PIDGains) with (2,) array fields.
     """
     if which not in _PAPER_GAINS:
-        raise ValueError(
+        raise InputError(
             f"paper_gains: which={which!r} is not allowed; choose one of {sorted(_PAPER_GAINS)}"
         )
     lad, pid = _PAPER_GAINS[which]
@@ -121,40 +123,70 @@ def is_concrete(tree: Any) -> bool:
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
 
 
-def _values(name: str, value: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if shape is not None and arr.shape != shape:
-        raise ValueError(f"{name}: shape {arr.shape} is not allowed; expected {shape}")
+def as_float_array(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float numpy array; ``InputError`` naming ``name`` when it is not numbers."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}={value!r} is not allowed; expected numbers") from None
+
+
+def check_shape(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a float array of exactly ``shape``, else ``InputError`` naming ``name``."""
+    arr = as_float_array(name, value)
+    if arr.shape != tuple(shape):
+        raise InputError(f"{name}: shape {arr.shape} is not allowed; expected {tuple(shape)}")
     return arr
 
 
-def check_range(name: str, value: Any, lo: float, hi: float = np.inf, *, lo_open=True):
-    """Raise ``ValueError`` naming ``name`` unless every element lies in the range.
+def _shown(arr: np.ndarray):
+    """Values for a message: 6 significant digits, never rounded to 0 (1e-300 stays 1e-300)."""
+    out = [float(f"{v:.6g}") for v in np.ravel(arr)]
+    return out[0] if arr.ndim == 0 else out
 
-    The range is (lo, hi] when ``lo_open`` else [lo, hi]. Values that are tracers are skipped.
+
+def check_range(name: str, value: Any, lo: float, hi: float = np.inf, *, lo_open=True,
+                allow_inf: bool = False):
+    """Raise ``InputError`` naming ``name`` unless every element lies in the range.
+
+    The range is (lo, hi] when ``lo_open`` else [lo, hi]; NaN is never in it, and +-inf only
+    with ``allow_inf`` (where inf means "off", as for a torque limit). Tracers are skipped.
     """
     if not is_concrete(value):
         return
-    arr = np.asarray(value, dtype=float)
+    arr = as_float_array(name, value)
     ok = (arr > lo) if lo_open else (arr >= lo)
     ok = ok & (arr <= hi) & ~np.isnan(arr)
+    if not allow_inf:
+        ok = ok & np.isfinite(arr)
     if not np.all(ok):
         bad = arr[~ok] if arr.ndim else arr
         left = "(" if lo_open else "["
-        raise ValueError(
-            f"{name}={np.round(bad, 6).tolist()} is out of range; allowed {left}{lo}, {hi}]"
-        )
+        right = "]" if (allow_inf or np.isfinite(hi)) else ")"
+        raise InputError(f"{name}={_shown(bad)} is out of range; allowed {left}{lo}, {hi}{right}")
+
+
+def check_finite(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float array, else ``InputError`` naming ``name`` if any entry is NaN or
+    +-inf."""
+    arr = as_float_array(name, value)
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}={_shown(arr[~np.isfinite(arr)] if arr.ndim else arr)} is out"
+                         " of range; allowed finite values")
+    return arr
 
 
 def check_arm(arm: ArmParams) -> ArmParams:
     """Validate an ``ArmParams`` with concrete values; returns it unchanged."""
     if not is_concrete(arm):
         return arm
+    for field in ("m1", "m2", "l1", "l2", "g", "payload"):
+        check_shape(f"ArmParams.{field}", getattr(arm, field), ())
     for field in ("m1", "m2", "l1", "l2"):
         check_range(f"ArmParams.{field}", getattr(arm, field), 0.0)
     check_range("ArmParams.g", arm.g, 0.0, lo_open=False)
     check_range("ArmParams.payload", arm.payload, 0.0, lo_open=False)
-    _values("ArmParams.armature", arm.armature, (2,))
+    check_shape("ArmParams.armature", arm.armature, (2,))
     check_range("ArmParams.armature", arm.armature, 0.0, lo_open=False)
     return arm
 
@@ -171,23 +203,28 @@ def check_gains(gains: NamedTuple) -> NamedTuple:
         return gains
     name = type(gains).__name__
     if isinstance(gains, LADRCGains):
+        for field in ("wc", "wo", "b0"):
+            check_shape(f"{name}.{field}", gains._asdict()[field], (2,))
         for field in ("wc", "wo"):
             check_range(f"{name}.{field}", gains._asdict()[field], 0.0)
         b0 = np.asarray(gains.b0, dtype=float)
         if np.any(b0 == 0) or np.any(~np.isfinite(b0)):
-            raise ValueError(f"{name}.b0={b0.tolist()} is out of range; allowed b0 != 0, finite")
-        alpha = _values(f"{name}.alpha", gains.alpha, (3,))
+            raise InputError(f"{name}.b0={b0.tolist()} is out of range; allowed b0 != 0, finite")
+        alpha = check_finite(f"{name}.alpha", check_shape(f"{name}.alpha", gains.alpha, (3,)))
         if not hurwitz3(alpha):
-            raise ValueError(
+            raise InputError(
                 f"{name}.alpha={alpha.tolist()} is not allowed; s^3 + a1 s^2 + a2 s + a3 must be"
                 " Hurwitz (a1, a2, a3 > 0 and a1*a2 > a3)"
             )
     elif isinstance(gains, PIDGains):
+        for field in PIDGains._fields:
+            check_shape(f"{name}.{field}", gains._asdict()[field], (2,))
         for field in ("kp", "ki", "kd"):
             check_range(f"{name}.{field}", gains._asdict()[field], 0.0, lo_open=False)
         check_range(f"{name}.tf", gains.tf, 0.0)
     else:
-        raise TypeError(f"gains must be LADRCGains or PIDGains, got {type(gains).__name__}")
+        raise InputTypeError(
+            f"gains must be LADRCGains or PIDGains, got {type(gains).__name__}")
     return gains
 
 

@@ -23,8 +23,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladrc_jax.errors import InputError
 from ladrc_jax.kinematics import forward_kinematics, jacobian
-from ladrc_jax.params import ArmParams, check_arm, check_range
+from ladrc_jax.limits import steps_for
+from ladrc_jax.params import (
+    ArmParams,
+    check_arm,
+    check_finite,
+    check_range,
+    check_shape,
+    is_concrete,
+)
+from ladrc_jax.precision import float64
+
+DEFAULT_CLIK_ALPHA = 50.0  # CLIK error gain of eq. (15) (1/s)
 
 
 class Reference(NamedTuple):
@@ -97,7 +109,7 @@ def quintic_coefficients(t0, tf, p0, pf, v0=0.0, a0=0.0, vf=0.0, af=0.0) -> np.n
     (6,) coefficients, lowest power first (the paper's a(1)..a(6)).
     """
     if not tf > t0:
-        raise ValueError(f"quintic: tf={tf} is out of range; allowed tf > t0={t0}")
+        raise InputError(f"quintic: tf={tf} is out of range; allowed tf > t0={t0}")
 
     def rows(t):
         return [[t**k for k in range(6)],
@@ -215,19 +227,40 @@ def check_path(arm: ArmParams, plan: OctagonPlan, margin: float) -> None:
     edge_pts = verts[None] + s * (nxt - verts)[None]
     r_edge = np.hypot(edge_pts[..., 0], edge_pts[..., 1])
     if r_vert.max() > r_out:
-        raise ValueError(
+        raise InputError(
             f"octagon: max radius {r_vert.max():.4f} m is out of range; allowed r <= l1 + l2 -"
             f" margin = {r_out:.4f} m (workspace boundary, singular circle of eq. 14)")
     if r_edge.min() < r_in:
-        raise ValueError(
+        raise InputError(
             f"octagon: min radius {r_edge.min():.4f} m is out of range; allowed r >= |l1 - l2| +"
             f" margin = {r_in:.4f} m (inner singular circle of eq. 14)")
 
 
+def check_plan(plan: OctagonPlan, dt: float) -> OctagonPlan:
+    """Validate an ``OctagonPlan`` for control period ``dt`` (s); returns it unchanged."""
+    check_finite("plan.center", check_shape("plan.center", plan.center, (2,)))
+    check_shape("plan.start_angle", plan.start_angle, ())
+    check_finite("plan.start_angle", plan.start_angle)
+    check_range("plan.radius", plan.radius, 0.0)
+    for f in ("approach_time", "segment_time"):
+        check_range(f"plan.{f}", getattr(plan, f), dt, lo_open=False)
+    check_range("plan.hold_time", plan.hold_time, 0.0, lo_open=False)
+    return plan
+
+
+def clik_alpha(dt: float) -> float:
+    """Default CLIK gain (1/s): ``DEFAULT_CLIK_ALPHA``, capped at 0.5 / dt so that
+    alpha dt < 1 holds at every allowed control period."""
+    return min(DEFAULT_CLIK_ALPHA, 0.5 / float(dt))
+
+
 def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
-                      plan: OctagonPlan = OctagonPlan(), alpha: float = 50.0,
+                      plan: OctagonPlan = OctagonPlan(), alpha: float | None = None,
                       delta: float = 0.05, c2: float = 1.0, margin: float = 0.02) -> Reference:
     """The paper's planned octagon as a ``Reference`` sampled every ``dt``.
+
+    The CLIK integration runs in float64 whatever JAX's default dtype (``precision``), and
+    the result is returned in the default dtype: a float32 reference does not drift.
 
     Parameters
     ----------
@@ -237,8 +270,9 @@ def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
         Control period (s), 0 < dt <= 0.05.
     plan : OctagonPlan
         Octagon geometry and timing (documented defaults).
-    alpha : float
-        CLIK error gain of eq. (15) (1/s), 0 < alpha * dt < 1.
+    alpha : float, optional
+        CLIK error gain of eq. (15) (1/s), 0 < alpha * dt < 1. Default ``clik_alpha(dt)``:
+        50, or 0.5 / dt for dt > 0.01 s.
     delta : float
         Half-width of the singular band |theta2| <= delta where the escape acts (rad).
     c2 : float
@@ -248,23 +282,43 @@ def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
 
     Returns
     -------
-    Reference with n = round(duration / dt) + 1 samples.
+    Reference with n = round(duration / dt) + 1 samples (at most ``limits.MAX_STEPS``).
     """
     check_arm(arm)
     check_range("dt", dt, 0.0, 0.05)
-    check_range("alpha", alpha, 0.0, 1.0 / dt)
+    alpha = clik_alpha(dt) if alpha is None else alpha
+    check_range("alpha", alpha, 0.0, 1.0 / dt)  # the CLIK gain, alpha dt <= 1
     check_range("delta", delta, 0.0, 0.5)
     check_range("margin", margin, 0.0, lo_open=False)
-    check_range("plan.radius", plan.radius, 0.0)
-    for f in ("approach_time", "segment_time"):
-        check_range(f"plan.{f}", getattr(plan, f), dt, lo_open=False)
-    check_range("plan.hold_time", plan.hold_time, 0.0, lo_open=False)
+    check_plan(plan, dt)
+    c2 = float(check_finite("c2", check_shape("c2", c2, ())))
     if c2 == 0:
-        raise ValueError("c2=0 is out of range; allowed c2 != 0 (rad/s), it escapes theta2 = 0")
+        raise InputError("c2=0 is out of range; allowed c2 != 0 (rad/s), it escapes theta2 = 0")
     check_path(arm, plan, margin)
+    n = steps_for(plan.duration(), dt)
     coef, t0, t1 = _segment_tables(arm, plan)
-    n = int(round(plan.duration() / dt)) + 1
     dtype = jnp.result_type(float)
-    path = tuple(jnp.asarray(a, dtype=dtype) for a in (coef, t0, t1))
-    return _clik(arm, path, jnp.asarray(dt, dtype), jnp.asarray(alpha, dtype),
-                 jnp.asarray(delta, dtype), jnp.asarray(c2, dtype), n)
+    with float64():
+        f64 = jnp.float64
+        path = tuple(jnp.asarray(a, dtype=f64) for a in (coef, t0, t1))
+        arm64 = jax.tree_util.tree_map(lambda f: jnp.asarray(f, f64), arm)
+        ref = _clik(arm64, path, jnp.asarray(dt, f64), jnp.asarray(alpha, f64),
+                    jnp.asarray(delta, f64), jnp.asarray(c2, f64), n)
+        ref = Reference(*(np.asarray(a) for a in ref))
+    return Reference(*(jnp.asarray(a, dtype) for a in ref))
+
+
+def check_reference(ref: Reference) -> Reference:
+    """Validate a concrete ``Reference``: t (n,), the others (n, 2), n >= 2, all finite."""
+    if not isinstance(ref, Reference):
+        raise InputError(f"reference must be a Reference, got {type(ref).__name__}")
+    if not is_concrete(ref):
+        return ref
+    t = np.shape(ref.t)
+    if len(t) != 1 or t[0] < 2:
+        raise InputError(f"Reference.t: shape {t} is not allowed; expected (n,) with n >= 2")
+    for f in Reference._fields[1:]:
+        check_shape(f"Reference.{f}", getattr(ref, f), (t[0], 2))
+    for f in Reference._fields:
+        check_finite(f"Reference.{f}", getattr(ref, f))
+    return ref

@@ -20,7 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ladrc_jax.params import check_range, is_concrete
+from ladrc_jax.errors import InputError
+from ladrc_jax.params import as_float_array, check_finite, check_range, is_concrete
 from ladrc_jax.planner import OctagonPlan
 
 
@@ -115,10 +116,10 @@ def scenario(name: str = "nominal", *, plan: OctagonPlan = OctagonPlan(), seed: 
     """
     table = _named(plan)
     if name not in table:
-        raise ValueError(f"scenario name={name!r} is not allowed; choose one of {sorted(table)}")
+        raise InputError(f"scenario name={name!r} is not allowed; choose one of {sorted(table)}")
     unknown = set(overrides) - set(Scenario._fields)
     if unknown:
-        raise ValueError(
+        raise InputError(
             f"scenario: unknown field(s) {sorted(unknown)}; allowed {Scenario._fields}")
     fields = {**table[name], **overrides}
     if seed is not None:
@@ -126,21 +127,49 @@ def scenario(name: str = "nominal", *, plan: OctagonPlan = OctagonPlan(), seed: 
     return check_scenario(Scenario(**_base(**fields)))
 
 
+# trailing shape of each field (K: the number of pulses, any)
+FIELD_SHAPES = {"payload": (), "dist_t": ("K",), "dist_len": ("K",), "dist_amp": ("K", 2),
+                "noise_std": (2,), "noise_key": (2,), "quant": (2,), "u_max": (2,),
+                "smooth_sat": (), "viscous": (2,), "coulomb": (2,), "friction_vel": (),
+                "mass_scale": (2,), "armature_scale": (2,)}
+
+
+def _check_shapes(s: Scenario) -> None:
+    """Every field has its ``FIELD_SHAPES`` shape after the batch shape of ``payload``."""
+    batch = np.shape(s.payload)
+    k = np.shape(s.dist_t)[-1] if np.ndim(s.dist_t) > len(batch) else None
+    for f, trailing in FIELD_SHAPES.items():
+        want = batch + tuple(k if d == "K" else d for d in trailing)
+        got = np.shape(getattr(s, f))
+        if got != want or (k is None and "K" in trailing):
+            shown = ", ".join(str(d) for d in batch + trailing)
+            raise InputError(f"Scenario.{f}: shape {got} is not allowed; expected ({shown}"
+                             f"{',' if len(batch + trailing) == 1 else ''})")
+
+
 def check_scenario(s: Scenario) -> Scenario:
-    """Validate a concrete ``Scenario``; returns it unchanged."""
+    """Validate a concrete ``Scenario`` (shapes, finite values, ranges); returns it unchanged.
+
+    A batch of scenarios (``stack_scenarios``) is checked with the batch shape of ``payload``.
+    """
     if not is_concrete(s):
         return s
+    _check_shapes(s)
+    for f in Scenario._fields:
+        if f != "noise_key":
+            as_float_array(f"Scenario.{f}", getattr(s, f))
+    if not np.issubdtype(np.asarray(s.noise_key).dtype, np.integer):
+        raise InputError(f"Scenario.noise_key: dtype {np.asarray(s.noise_key).dtype} is not"
+                         " allowed; expected uint32 (jax.random.PRNGKey)")
     nonneg = ("payload", "dist_len", "noise_std", "quant", "viscous", "coulomb", "armature_scale")
     for f in nonneg:
         check_range(f"Scenario.{f}", getattr(s, f), 0.0, lo_open=False)
-    for f in ("u_max", "friction_vel", "mass_scale"):
+    for f in ("friction_vel", "mass_scale"):
         check_range(f"Scenario.{f}", getattr(s, f), 0.0)
+    check_range("Scenario.u_max", s.u_max, 0.0, allow_inf=True)
     check_range("Scenario.smooth_sat", s.smooth_sat, 0.0, 1.0, lo_open=False)
-    k = np.shape(s.dist_t)[-1]
-    if np.shape(s.dist_len)[-1] != k or np.shape(s.dist_amp)[-2:] != (k, 2):
-        raise ValueError(
-            f"Scenario disturbance table shapes {np.shape(s.dist_t)}, {np.shape(s.dist_len)},"
-            f" {np.shape(s.dist_amp)} are not allowed; expected (K,), (K,), (K, 2)")
+    for f in ("dist_t", "dist_amp"):
+        check_finite(f"Scenario.{f}", getattr(s, f))
     return s
 
 

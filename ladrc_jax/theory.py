@@ -58,6 +58,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from ladrc_jax.dynamics import bias_forces, input_gains, mass_matrix
+from ladrc_jax.errors import InputError
 from ladrc_jax.observer import ESO_METHODS, continuous_eso, discrete_eso
 from ladrc_jax.params import LADRCGains
 
@@ -69,9 +70,9 @@ OCTAGON_THETA2 = tuple(float(x) for x in np.linspace(0.0, 2.45, 12))
 
 def _check_eso(eso: str, plant: str) -> None:
     if eso not in ESO_METHODS:
-        raise ValueError(f"eso={eso!r} is not allowed; choose one of {ESO_METHODS}")
+        raise InputError(f"eso={eso!r} is not allowed; choose one of {ESO_METHODS}")
     if plant not in PLANTS:
-        raise ValueError(f"plant={plant!r} is not allowed; choose one of {PLANTS}")
+        raise InputError(f"plant={plant!r} is not allowed; choose one of {PLANTS}")
 
 
 def _float(*xs):
@@ -157,7 +158,7 @@ def spectral_radius(wc, wo, b0, b, dt=None, eso="zoh", alpha=(3.0, 3.0, 1.0), pl
     ``ValueError``; use ``spectral_abscissa`` instead.
     """
     if dt is None:
-        raise ValueError("spectral_radius: dt=None is not allowed; allowed dt > 0 (s)"
+        raise InputError("spectral_radius: dt=None is not allowed; allowed dt > 0 (s)"
                          " (use spectral_abscissa for the continuous loop)")
     return jnp.max(jnp.abs(closed_loop_eigenvalues(wc, wo, b0, b, dt, eso, alpha, plant)))
 

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladrc_jax.errors import InputError
 from tuning.fit import batch_tree
 from tuning.objective import Objective
 from tuning.parameterization import Parameterization
@@ -50,7 +51,7 @@ class SearchResult(NamedTuple):
 
 def _check_budget(objective: Objective, budget) -> int:
     if not (np.isfinite(budget) and budget >= 0):
-        raise ValueError(f"budget={budget} is out of range; allowed [0, inf) rollouts")
+        raise InputError(f"budget={budget} is out of range; allowed [0, inf) rollouts")
     return int(budget // objective.n_scenarios)
 
 
@@ -158,7 +159,7 @@ def random_search(objective: Objective, param: Parameterization, budget: float, 
             else:
                 discarded += 1
         if discarded > max_draws_per_candidate * n_cand + 1000:
-            raise ValueError("random search: almost no candidate in the box is inside the"
+            raise InputError("random search: almost no candidate in the box is inside the"
                              " stability region; narrow the bounds")
     thetas = np.asarray(thetas[:n_cand]).reshape(-1, param.n)
     vals = evaluate(objective, param, thetas, weights=weights, batch=batch)

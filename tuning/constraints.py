@@ -46,6 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ladrc_jax import margins as mg
+from ladrc_jax.errors import InputError
 from ladrc_jax.params import check_range
 from tuning.parameterization import StabilityLimit
 
@@ -64,7 +65,7 @@ _RESTORE_CHUNK = 25  # restoration steps between feasibility checks
 RESTORE_TARGET = 0.5  # slack the feasibility restoration aims for (2.5 deg, 0.1 in Ms)
 
 
-class ConstraintError(ValueError):
+class ConstraintError(InputError):
     """No design within the bounds meets a constraint (the CLI exits 2 with it)."""
 
 

@@ -46,8 +46,16 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from ladrc_jax.errors import InputError
 from ladrc_jax.io import json_safe
-from tuning.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, unflatten_tree
+from tuning.checkpoint import (
+    CheckpointError,
+    flatten_tree,
+    load_checkpoint,
+    remove_stale_temporaries,
+    save_checkpoint,
+    unflatten_tree,
+)
 from tuning.objective import Objective, Weights
 from tuning.parameterization import (
     Parameterization,
@@ -69,7 +77,7 @@ def default_optimizer(lr: float = DEFAULT_LR, clip: float = DEFAULT_CLIP):
     lr is in units of the log coordinates: 0.05 moves a gain by about 5 % per iteration.
     """
     if not (lr > 0 and np.isfinite(lr)):
-        raise ValueError(f"lr={lr} is out of range; allowed (0, inf)")
+        raise InputError(f"lr={lr} is out of range; allowed (0, inf)")
     return optax.chain(optax.clip_by_global_norm(clip), optax.adam(lr))
 
 
@@ -158,7 +166,7 @@ def _value_and_grad_fn(objective, param, mode: str):
         return vg
     if mode == "reverse":
         return jax.value_and_grad(_value_fn(objective, param, remat=True))
-    raise ValueError(f"mode={mode!r} is not allowed; choose one of {MODES}")
+    raise InputError(f"mode={mode!r} is not allowed; choose one of {MODES}")
 
 
 def _radius_fn(param: Parameterization, limit: StabilityLimit | None):
@@ -252,7 +260,7 @@ def gradient_cost(mode: str, n_free: int, n_scenarios: int) -> float:
         return float(n_scenarios * (1 + n_free))
     if mode == "reverse":
         return float(n_scenarios * REVERSE_COST)
-    raise ValueError(f"mode={mode!r} is not allowed; choose 'forward' or 'reverse'")
+    raise InputError(f"mode={mode!r} is not allowed; choose 'forward' or 'reverse'")
 
 
 def choose_mode(costs: dict) -> str:
@@ -316,16 +324,108 @@ def _save(path, st: _LoopState, fingerprint, mode, rpg, stop_reason):
     save_checkpoint(path, _state_arrays(st), meta)
 
 
-def _load(path, fingerprint, opt_template, dtype):
+# shapes of the state arrays and (after the iteration axis) of the records; K members,
+# n free coordinates
+_STATE_SHAPES = {"theta": ("K", "n"), "value": ("K",), "grad": ("K", "n"), "radius": ("K",),
+                 "scale": ("K",)}
+_REC_SHAPES = {"objective": ("K",), "theta": ("K", "n"), "grad_norm": ("K",),
+               "accepted": ("K",), "step_scale": ("K",), "radius": ("K",), "rollouts": (),
+               "wall_time_s": ()}
+
+
+def _meta_number(path, meta, key, *, integer=False, lo=0.0, lo_open=False):
+    v = meta.get(key)
+    ok_type = isinstance(v, int) if integer else isinstance(v, (int, float))
+    if not ok_type or isinstance(v, bool) or not np.isfinite(v) or v < lo or (lo_open and
+                                                                            v == lo):
+        want = "an integer" if integer else "a finite number"
+        raise CheckpointError(path, f"metadata {key!r} is {v!r}; expected {want}"
+                              f" {'>' if lo_open else '>='} {lo:g}")
+    return v
+
+
+def check_state(path, arrays: dict, meta: dict) -> tuple[int, int]:
+    """Check that a checkpoint holds one consistent run state, before anything is computed.
+
+    The metadata types and ranges (iteration, rollouts, mode, ...), the state arrays' shapes
+    (K members, n coordinates) and dtypes, finite values, one record per iteration 0 ..
+    ``iteration``, and the state equal to the last record. ``CheckpointError`` naming the
+    first problem.
+
+    Returns
+    -------
+    (K, n).
+    """
+    it = _meta_number(path, meta, "iteration", integer=True)
+    _meta_number(path, meta, "rollouts")
+    _meta_number(path, meta, "elapsed")
+    _meta_number(path, meta, "rollouts_per_grad", lo_open=True)
+    if meta.get("mode") not in ("forward", "reverse"):
+        raise CheckpointError(path, f"metadata 'mode' is {meta.get('mode')!r}; expected"
+                              " 'forward' or 'reverse'")
+    if not isinstance(meta.get("fingerprint"), dict):
+        raise CheckpointError(path, "metadata 'fingerprint' is missing")
+    names = list(_STATE_SHAPES) + [f"rec_{k}" for k in _REC_SHAPES]
+    missing = [k for k in names if k not in arrays]
+    if missing:
+        raise CheckpointError(path, f"array(s) {missing} missing")
+    theta = arrays["theta"]
+    if theta.ndim != 2 or 0 in theta.shape:
+        raise CheckpointError(path, f"'theta' has shape {theta.shape}; expected (K, n)")
+    k, n = theta.shape
+    sizes = {"K": k, "n": n}
+
+    def check(name, a, shape, kinds):
+        want = tuple(sizes.get(d, d) for d in shape)
+        if a.shape != want:
+            raise CheckpointError(path, f"{name!r} has shape {a.shape}; expected {want}"
+                                  f" (iteration {it}, {k} member(s), {n} coordinate(s))")
+        if a.dtype.kind not in kinds:
+            raise CheckpointError(path, f"{name!r} has dtype {a.dtype}; expected a float array")
+
+    if theta.dtype.kind != "f":
+        raise CheckpointError(path, f"'theta' has dtype {theta.dtype}; expected a float array")
+    for key, shape in _STATE_SHAPES.items():
+        check(key, arrays[key], shape, "f")
+    for key, shape in _REC_SHAPES.items():
+        check(f"rec_{key}", arrays[f"rec_{key}"], (it + 1, *shape), "b" if key == "accepted"
+              else "f")
+    for key in ("theta", "grad", "radius", "scale", "rec_theta", "rec_rollouts"):
+        if not np.all(np.isfinite(arrays[key])):
+            raise CheckpointError(path, f"{key!r} holds NaN or inf")
+    if not np.array_equal(theta, arrays["rec_theta"][-1]):
+        raise CheckpointError(path, f"'theta' differs from the record of iteration {it}")
+    if not np.allclose(arrays["rec_rollouts"][-1], meta["rollouts"]):
+        raise CheckpointError(path, f"metadata 'rollouts' {meta['rollouts']!r} differs from"
+                              f" the record of iteration {it}")
+    return k, n
+
+
+def _load(path, fingerprint, opt_template, dtype, steps, mode):
     arrays, meta = load_checkpoint(path)
-    saved = meta.get("fingerprint")
+    k, n = check_state(path, arrays, meta)
+    saved = meta["fingerprint"]
     if saved != fingerprint:
-        diff = sorted(k for k in set(saved or {}) | set(fingerprint)
-                      if (saved or {}).get(k) != fingerprint.get(k))
-        raise ValueError(f"checkpoint {str(path)!r} belongs to a different run (differs in"
+        diff = sorted(k for k in set(saved) | set(fingerprint)
+                      if saved.get(k) != fingerprint.get(k))
+        raise InputError(f"checkpoint {str(path)!r} belongs to a different run (differs in"
                          f" {diff}); remove it or drop --resume")
-    opt_state = unflatten_tree("opt_", arrays, opt_template)
-    rec = {k: list(arrays[f"rec_{k}"]) for k in _REC_KEYS}
+    if mode not in ("auto", meta["mode"]):
+        raise InputError(f"checkpoint {path} was written in {meta['mode']} mode; mode={mode!r}"
+                         f" is not allowed on resume (give {meta['mode']!r} or 'auto')")
+    if meta["iteration"] > steps:
+        raise InputError(f"checkpoint {path} is at iteration {meta['iteration']}, beyond"
+                         f" steps={steps}; allowed steps >= {meta['iteration']}")
+    want = tuple(np.shape(jax.tree_util.tree_leaves(opt_template)[0]))[:1]
+    if (k,) != want or np.dtype(arrays["theta"].dtype) != np.dtype(dtype):
+        raise InputError(f"checkpoint {path} holds {k} member(s) of {n} coordinates in"
+                         f" {arrays['theta'].dtype}; this run has {want[0]} in"
+                         f" {np.dtype(dtype)}")
+    try:
+        opt_state = unflatten_tree("opt_", arrays, opt_template)
+    except InputError as exc:
+        raise CheckpointError(path, str(exc)) from None
+    rec = {key: list(arrays[f"rec_{key}"]) for key in _REC_KEYS}
     st = _LoopState(int(meta["iteration"]), jnp.asarray(arrays["theta"], dtype),
                     jnp.asarray(arrays["value"], dtype), jnp.asarray(arrays["grad"], dtype),
                     jnp.asarray(arrays["radius"], dtype), opt_state,
@@ -345,14 +445,16 @@ def _run(objective: Objective, param: Parameterization, theta0, weights_batched,
     fingerprint = _fingerprint(objective, param, k, meta)
     opt_template = jax.vmap(optimizer.init)(theta0)
     saved = None
+    if checkpoint is not None:
+        remove_stale_temporaries(checkpoint)
     if resume:
         if checkpoint is None:
-            raise ValueError("resume=True needs checkpoint=PATH")
-        saved, saved_meta = _load(checkpoint, fingerprint, opt_template, dtype)
+            raise InputError("resume=True needs checkpoint=PATH")
+        saved, saved_meta = _load(checkpoint, fingerprint, opt_template, dtype, steps, mode)
         mode = saved_meta["mode"]
         rollouts_per_grad = float(saved_meta["rollouts_per_grad"])
     if mode not in MODES:
-        raise ValueError(f"mode={mode!r} is not allowed; choose one of {MODES}")
+        raise InputError(f"mode={mode!r} is not allowed; choose one of {MODES}")
     if mode == "auto":
         first = jax.tree_util.tree_map(lambda x: x[0], w)
         mode = choose_mode(measure_costs(objective, param, theta0[:1], first,
@@ -381,7 +483,7 @@ def _run(objective: Objective, param: Parameterization, theta0, weights_batched,
     else:
         v, g, r = evaluate(theta0, w)
         if not bool(np.all(np.asarray(accept_fn(v, g, r, theta0)))):
-            raise ValueError(
+            raise InputError(
                 f"the objective or its gradient is not finite at the start (objective"
                 f" {np.asarray(v).tolist()}, spectral radius {np.asarray(r).tolist()}):"
                 " the start rollout diverges; choose other start gains")
@@ -489,15 +591,15 @@ def fit(objective: Objective, init, optimizer=None, steps: int = 200, *,
     History
     """
     if not (isinstance(steps, (int, np.integer)) and steps >= 0):
-        raise ValueError(f"steps={steps!r} is out of range; allowed integers >= 0")
+        raise InputError(f"steps={steps!r} is out of range; allowed integers >= 0")
     if not (isinstance(checkpoint_every, (int, np.integer)) and checkpoint_every >= 0):
-        raise ValueError(f"checkpoint_every={checkpoint_every!r} is out of range; allowed"
+        raise InputError(f"checkpoint_every={checkpoint_every!r} is out of range; allowed"
                          " integers >= 0")
     optimizer = default_optimizer() if optimizer is None else optimizer
     param = parameterization(init, freeze, bounds) if param is None else param
     if isinstance(limit, str):
         if limit != "auto":
-            raise ValueError(f"limit={limit!r} is not allowed; give 'auto', None or a"
+            raise InputError(f"limit={limit!r} is not allowed; give 'auto', None or a"
                              " StabilityLimit")
         limit = default_limit(objective, param.kind)
     init = check_start(param, limit, init, on_unstable)

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import ladrc_jax as lj
+from ladrc_jax.errors import InputError
 
 CONTROLLERS = ("ladrc", "pid")
 FIELDS = {"ladrc": ("wc", "ratio", "b0"), "pid": ("kp", "ki", "kd")}
@@ -73,16 +74,16 @@ def _parse_freeze(kind: str, freeze) -> np.ndarray:
         name = "ratio" if name == "wo" else name
         if name not in fields:
             allowed = ["wc", "wo", "b0"] if kind == "ladrc" else list(fields)
-            raise ValueError(f"freeze={item!r} is not allowed; choose from {allowed},"
+            raise InputError(f"freeze={item!r} is not allowed; choose from {allowed},"
                              " optionally with [0] or [1]")
         row = fields.index(name)
         if rest:
             try:
                 j = int(rest.rstrip("]"))
             except ValueError:
-                raise ValueError(f"freeze={item!r}: joint index is not an integer") from None
+                raise InputError(f"freeze={item!r}: joint index is not an integer") from None
             if j not in (0, 1):
-                raise ValueError(f"freeze={item!r}: joint {j} is out of range; allowed 0 or 1")
+                raise InputError(f"freeze={item!r}: joint {j} is out of range; allowed 0 or 1")
             mask[row, j] = True
         else:
             mask[row, :] = True
@@ -173,7 +174,7 @@ class Parameterization:
     def from_gains(self, gains) -> np.ndarray:
         """Free coordinates (n,) of ``gains``; ValueError if outside the box or wo < wc."""
         if controller_kind(gains) != self.kind:
-            raise ValueError(f"gains are {type(gains).__name__}; this parameterisation is for"
+            raise InputError(f"gains are {type(gains).__name__}; this parameterisation is for"
                              f" {self.kind}")
         self.check_box(gains)
         return self.full_theta(gains)[self.free]
@@ -182,14 +183,14 @@ class Parameterization:
         """Raise ValueError naming the entry when ``gains`` lie outside the box."""
         nat = natural(gains)
         if not np.all(np.isfinite(nat)) or np.any(nat <= 0):
-            raise ValueError(f"gains {_fmt(gains)} are not allowed; every entry must be"
+            raise InputError(f"gains {_fmt(gains)} are not allowed; every entry must be"
                              " positive and finite (tuning works in log coordinates)")
         label = {"ratio": "wo/wc"}
         for i, f in enumerate(FIELDS[self.kind]):
             for j in range(2):
                 v, lo, hi = nat[i, j], self.lower[i, j], self.upper[i, j]
                 if not (lo * (1 - 1e-9) <= v <= hi * (1 + 1e-9)):
-                    raise ValueError(f"{label.get(f, f)}[{j}]={v:.6g} is out of range; allowed"
+                    raise InputError(f"{label.get(f, f)}[{j}]={v:.6g} is out of range; allowed"
                                      f" [{lo:.6g}, {hi:.6g}]")
 
     # ---- log-uniform coordinates (for search baselines)
@@ -262,20 +263,20 @@ def parameterization(gains, freeze: Iterable[str] = (), bounds: dict | None = No
     box = dict(DEFAULT_BOUNDS[kind])
     for k, v in (bounds or {}).items():
         if k not in box:
-            raise ValueError(f"bounds: field {k!r} is not allowed; choose from {list(box)}")
+            raise InputError(f"bounds: field {k!r} is not allowed; choose from {list(box)}")
         box[k] = v
     lower = np.stack([np.broadcast_to(np.asarray(box[f][0], float), (2,))
                       for f in FIELDS[kind]]).copy()
     upper = np.stack([np.broadcast_to(np.asarray(box[f][1], float), (2,))
                       for f in FIELDS[kind]]).copy()
     if np.any(~(lower > 0)) or np.any(~(upper >= lower)) or np.any(~np.isfinite(upper)):
-        raise ValueError(f"bounds: {box} is not allowed; need 0 < lo <= hi < inf per field")
+        raise InputError(f"bounds: {box} is not allowed; need 0 < lo <= hi < inf per field")
     if kind == "ladrc" and np.any(lower[1] < 1.0):
-        raise ValueError(f"bounds: ratio lo={lower[1].tolist()} is out of range; allowed"
+        raise InputError(f"bounds: ratio lo={lower[1].tolist()} is out of range; allowed"
                          " wo/wc >= 1")
     free = ~_parse_freeze(kind, freeze)
     if not free.any():
-        raise ValueError("freeze: every entry is frozen; nothing left to tune")
+        raise InputError("freeze: every entry is frozen; nothing left to tune")
     p = Parameterization(kind, lj.as_arrays(gains), free, lower, upper)
     p.check_box(gains)
     return p
@@ -391,7 +392,7 @@ def project_stable(param: Parameterization, limit: StabilityLimit, gains, *,
     if r(0.0) <= target:
         return param.to_gains(jnp.asarray(theta0))
     if not r(1.0) <= target:
-        raise ValueError(
+        raise InputError(
             f"start gains {_fmt(gains)} are outside the discrete stability region"
             f" (eso={limit.eso!r}, dt={limit.dt}) and no stable point was found towards"
             f" b0 = true input gain, wo dt <= 0.5; choose other start gains")
@@ -422,7 +423,7 @@ def check_start(param: Parameterization, limit: StabilityLimit | None, gains,
     The (possibly projected) gains.
     """
     if on_unstable not in ("refuse", "project"):
-        raise ValueError(f"on_unstable={on_unstable!r} is not allowed; choose 'refuse' or"
+        raise InputError(f"on_unstable={on_unstable!r} is not allowed; choose 'refuse' or"
                          " 'project'")
     param.check_box(gains)
     if limit is None or param.kind not in getattr(limit, "kinds", ("ladrc",)):
@@ -436,7 +437,7 @@ def check_start(param: Parameterization, limit: StabilityLimit | None, gains,
         return gains
     if on_unstable == "project":
         return project_stable(param, limit, gains)
-    raise ValueError(
+    raise InputError(
         f"start gains {_fmt(gains)} are outside the discrete stability region: worst-case"
         f" spectral radius {np.round(rep.radius, 4).tolist()} >= {limit.rho_max} (eso="
         f"{limit.eso!r}, dt={limit.dt} s, linearised loop with the true input gains of the"

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladrc_jax.errors import InputError
 from tuning.fit import History, _history, _run, default_optimizer
 from tuning.objective import Objective, Weights, _terms_jit
 from tuning.parameterization import check_start, default_limit, parameterization
@@ -47,7 +48,7 @@ class ParetoFront(NamedTuple):
 def effort_scales(k: int, low: float = 0.1, high: float = 10.0) -> np.ndarray:
     """K multipliers log-spaced over [low, high] (K = 1 gives 1)."""
     if not (isinstance(k, (int, np.integer)) and k >= 1):
-        raise ValueError(f"pareto K={k!r} is out of range; allowed integers >= 1")
+        raise InputError(f"pareto K={k!r} is out of range; allowed integers >= 1")
     return np.ones(1) if k == 1 else np.geomspace(low, high, k)
 
 
@@ -71,7 +72,7 @@ def pareto_front(objective: Objective, init, scales, steps: int = 200, optimizer
     """
     scales = np.atleast_1d(np.asarray(scales, dtype=float))
     if scales.ndim != 1 or np.any(~(scales > 0)) or np.any(~np.isfinite(scales)):
-        raise ValueError(f"pareto scales={scales.tolist()} are out of range; allowed (0, inf)")
+        raise InputError(f"pareto scales={scales.tolist()} are out of range; allowed (0, inf)")
     optimizer = default_optimizer() if optimizer is None else optimizer
     param = parameterization(init, freeze, bounds) if param is None else param
     if isinstance(limit, str):
