@@ -13,6 +13,7 @@ from ladrc_jax.dynamics import (
                                 potential_energy,
                                 total_energy,
 )
+from ladrc_jax.errors import InputError, InputTypeError
 from ladrc_jax.kinematics import (
                                 forward_kinematics,
                                 inverse_kinematics,
@@ -32,7 +33,13 @@ from ladrc_jax.params import (
                                 check_gains,
                                 paper_gains,
 )
-from ladrc_jax.planner import OctagonPlan, Reference, octagon_reference, quintic_coefficients
+from ladrc_jax.planner import (
+                                OctagonPlan,
+                                Reference,
+                                check_reference,
+                                octagon_reference,
+                                quintic_coefficients,
+)
 
 __version__ = "0.1.0"
 from ladrc_jax.controllers import Controller, LADRCState, PIDState, ladrc, ladrc_law, pid

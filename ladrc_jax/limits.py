@@ -42,7 +42,7 @@ def memory_limit_bytes() -> float:
 def steps_for(duration: float, dt: float) -> int:
     """Number of samples ``round(duration / dt) + 1`` of a path of ``duration`` s; refused
     (``InputError``) above ``MAX_STEPS``, before anything is allocated."""
-    n = duration / dt
+    n = duration / dt if dt > 0 else math.inf
     if not math.isfinite(n) or n + 1 > MAX_STEPS:
         raise InputError(
             f"dt={dt:g} s over a {duration:g} s path needs {n + 1:.4g} steps; allowed at most"

@@ -142,9 +142,10 @@ def _check_shapes(s: Scenario) -> None:
         want = batch + tuple(k if d == "K" else d for d in trailing)
         got = np.shape(getattr(s, f))
         if got != want or (k is None and "K" in trailing):
-            shown = ", ".join(str(d) for d in batch + trailing)
-            raise InputError(f"Scenario.{f}: shape {got} is not allowed; expected ({shown}"
-                             f"{',' if len(batch + trailing) == 1 else ''})")
+            dims = [str(d) for d in batch + trailing]
+            shown = want if k is not None else f"({', '.join(dims)}{',' * (len(dims) == 1)})"
+            pulses = " (K pulses, as in dist_t)" if "K" in trailing else ""
+            raise InputError(f"Scenario.{f}: shape {got} is not allowed; expected {shown}{pulses}")
 
 
 def check_scenario(s: Scenario) -> Scenario:

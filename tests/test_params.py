@@ -62,3 +62,56 @@ def test_hurwitz_routh_test():
     assert hurwitz3((3, 3, 1))  # (s + 1)^3
     assert not hurwitz3((1, 1, 2))  # a1 a2 < a3
     assert not hurwitz3((-3, 3, 1))
+
+
+@pytest.mark.parametrize("field", ["m1", "m2", "l1", "l2", "g", "payload"])
+@pytest.mark.parametrize("value", [np.inf, np.nan, -np.inf])
+def test_non_finite_arm_fields_are_refused(field, value):
+    with pytest.raises(lj.InputError, match=rf"ArmParams\.{field}=.*allowed"):
+        lj.check_arm(lj.ArmParams()._replace(**{field: value}))
+
+
+@pytest.mark.parametrize("field,value,shape", [("m1", [0.85, 0.85], r"\(2,\)"),
+                                               ("armature", (0.1, 0.1, 0.1), r"\(3,\)"),
+                                               ("armature", 0.01, r"\(\)")])
+def test_wrong_arm_shapes_name_field_and_expected_shape(field, value, shape):
+    with pytest.raises(ValueError, match=rf"ArmParams\.{field}: shape {shape}.*expected"):
+        lj.check_arm(lj.ArmParams()._replace(**{field: value}))
+
+
+def test_non_numeric_values_name_the_field():
+    with pytest.raises(lj.InputError, match=r"ArmParams\.armature='abc'.*expected numbers"):
+        lj.check_arm(lj.ArmParams(armature="abc"))
+
+
+@pytest.mark.parametrize("field,value", [("wc", (np.inf, 30.0)), ("wo", (500.0, np.nan)),
+                                         ("b0", (np.inf, 55.0)), ("alpha", (3.0, np.nan, 1.0))])
+def test_non_finite_ladrc_gains_are_refused(field, value):
+    lad, _ = lj.paper_gains()
+    with pytest.raises(lj.InputError, match=rf"LADRCGains\.{field}="):
+        lj.check_gains(lad._replace(**{field: np.asarray(value)}))
+
+
+@pytest.mark.parametrize("value", [np.ones(3), np.ones((2, 2)), 35.0])
+def test_wrong_gain_shapes_name_field_and_expected_shape(value):
+    lad, pid = lj.paper_gains()
+    with pytest.raises(lj.InputError, match=r"LADRCGains\.wc: shape .* expected \(2,\)"):
+        lj.check_gains(lad._replace(wc=value))
+    with pytest.raises(lj.InputError, match=r"PIDGains\.tf: shape .* expected \(2,\)"):
+        lj.check_gains(pid._replace(tf=value))
+
+
+@pytest.mark.parametrize("field", ["kp", "ki", "kd", "tf"])
+def test_infinite_pid_gains_are_refused(field):
+    _, pid = lj.paper_gains()
+    with pytest.raises(lj.InputError, match=rf"PIDGains\.{field}=\[inf\]"):
+        lj.check_gains(pid._replace(**{field: np.array([np.inf, 1e-3])}))
+
+
+def test_messages_keep_tiny_values_and_type_errors_are_input_errors():
+    lad, _ = lj.paper_gains()
+    with pytest.raises(ValueError, match=r"wo=\[-1e-300, -1e-300\]"):
+        lj.check_gains(lad._replace(wo=np.array([-1e-300, -1e-300])))
+    with pytest.raises(TypeError, match="LADRCGains or PIDGains") as exc:
+        lj.check_gains(lj.ArmParams())
+    assert isinstance(exc.value, lj.InputError)

@@ -101,3 +101,48 @@ def test_bad_planner_arguments(kw, pattern):
 def test_reference_is_differentiable_in_geometry():
     g = jax.grad(lambda l2: lj.forward_kinematics(ARM._replace(l2=l2), np.array([0.2, 1.0]))[0])
     assert np.isfinite(float(g(0.2)))
+
+
+@pytest.mark.parametrize("plan,pattern", [
+    (lj.OctagonPlan(center=(np.nan, -0.3)), r"plan\.center=\[nan\]"),
+    (lj.OctagonPlan(center=(0.0, -0.3, 0.0)), r"plan\.center: shape \(3,\)"),
+    (lj.OctagonPlan(start_angle=np.nan), r"plan\.start_angle=nan"),
+    (lj.OctagonPlan(hold_time=np.inf), r"plan\.hold_time=inf"),
+    (lj.OctagonPlan(radius=np.inf), r"plan\.radius=inf"),
+])
+def test_non_finite_plans_are_refused(plan, pattern):
+    with pytest.raises(lj.InputError, match=pattern):
+        lj.octagon_reference(ARM, plan=plan)
+
+
+@pytest.mark.parametrize("c2", [np.nan, np.inf])
+def test_non_finite_escape_rate_is_refused(c2):
+    with pytest.raises(lj.InputError, match="c2="):
+        lj.octagon_reference(ARM, c2=c2)
+
+
+def test_every_allowed_dt_plans_and_too_many_steps_are_refused_up_front():
+    from ladrc_jax.limits import MAX_STEPS
+    from ladrc_jax.planner import clik_alpha
+
+    plan = lj.OctagonPlan(approach_time=0.1, segment_time=0.1, hold_time=0.0)
+    r = lj.octagon_reference(ARM, dt=0.05, plan=plan)  # the default CLIK gain obeys alpha dt < 1
+    assert r.t.shape == (int(round(plan.duration() / 0.05)) + 1,) and clik_alpha(0.05) * 0.05 < 1
+    assert np.all(np.isfinite(r.q))
+    with pytest.raises(lj.InputError, match=rf"needs 9\.5e\+09 steps; allowed at most"
+                                            rf" {MAX_STEPS:,}"):
+        lj.octagon_reference(ARM, dt=1e-9)
+
+
+def test_check_reference_names_field_shape_and_non_finite_values():
+    from ladrc_jax.planner import check_reference
+
+    r = lj.octagon_reference(ARM, dt=0.01, plan=lj.OctagonPlan(approach_time=0.1,
+                                                               segment_time=0.1, hold_time=0.0))
+    assert check_reference(r) is r
+    with pytest.raises(lj.InputError, match=r"Reference\.x=\[nan\]"):
+        check_reference(r._replace(x=r.x.at[3, 0].set(np.nan)))
+    with pytest.raises(lj.InputError, match=r"Reference\.qd: shape \(5, 2\)"):
+        check_reference(r._replace(qd=r.qd[:5]))
+    with pytest.raises(lj.InputError, match=r"Reference\.t: shape \(0,\)"):
+        check_reference(lj.Reference(*(a[:0] for a in r)))

@@ -72,3 +72,30 @@ def test_bad_scenarios_are_refused(kw, pattern):
         lj.scenario("octagon")
     with pytest.raises(ValueError, match="unknown field"):
         lj.scenario("nominal", mass=1.0)
+
+
+@pytest.mark.parametrize("kw,pattern", [
+    ({"noise_std": (1e-3, 1e-3, 1e-3)}, r"Scenario\.noise_std: shape \(3,\).*expected \(2,\)"),
+    ({"u_max": 3.0}, r"Scenario\.u_max: shape \(\).*expected \(2,\)"),
+    ({"noise_key": np.zeros(3, np.uint32)}, r"Scenario\.noise_key: shape \(3,\)"),
+    ({"dist_t": [1.0], "dist_len": [0.3, 0.3], "dist_amp": [[0.1, 0.1]]},
+     r"Scenario\.dist_len: shape \(2,\).*expected \(1,\)"),
+    ({"dist_t": [np.nan], "dist_len": [0.3], "dist_amp": [[0.1, 0.1]]}, r"Scenario\.dist_t="),
+    ({"dist_t": [1.0], "dist_len": [0.3], "dist_amp": [[np.inf, 0.1]]}, r"Scenario\.dist_amp="),
+    ({"payload": np.inf}, r"Scenario\.payload=inf"),
+    ({"coulomb": (np.inf, 0.0)}, r"Scenario\.coulomb=\[inf\]"),
+    ({"mass_scale": (np.inf, 1.0)}, r"Scenario\.mass_scale=\[inf\]"),
+    ({"u_max": (np.nan, 1.0)}, r"Scenario\.u_max=\[nan\]"),
+])
+def test_bad_scenario_shapes_and_non_finite_values_are_refused(kw, pattern):
+    with pytest.raises(lj.InputError, match=pattern):
+        lj.scenario("nominal", **kw)
+
+
+def test_infinite_torque_limit_means_off_and_batches_are_checked():
+    s = lj.scenario("nominal", u_max=(np.inf, 2.0))
+    assert np.isinf(s.u_max[0])
+    batch = lj.stack_scenarios([lj.scenario("nominal"), lj.scenario("edge_steps")])
+    assert lj.check_scenario(batch) is batch
+    with pytest.raises(lj.InputError, match=r"Scenario\.noise_std: shape \(2, 3\)"):
+        lj.check_scenario(batch._replace(noise_std=jnp.zeros((2, 3))))

@@ -1,0 +1,51 @@
+"""Size limits and float32 refusal: checked up front, messages say what a request needs."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ladrc_jax as lj
+from ladrc_jax import limits
+from ladrc_jax.precision import FLOAT32_MIN_DT, check_roundoff, float64
+
+SHORT = lj.OctagonPlan(approach_time=0.1, segment_time=0.1, hold_time=0.0)
+
+
+def test_steps_count_samples_and_refuse_overflowing_requests():
+    assert limits.steps_for(9.5, 1e-3) == 9501
+    assert limits.steps_for(1.0, 0.3) == 4  # round(3.33) + 1
+    for dur, dt in ((1e6, 1e-3), (9.5, 1e-9), (1.0, 0.0)):
+        with pytest.raises(lj.InputError, match="steps; allowed at most"):
+            limits.steps_for(dur, dt)
+
+
+def test_points_and_memory_limits(monkeypatch):
+    assert limits.check_points(4096) == 4096
+    with pytest.raises(lj.InputError, match="1e\\+08 points are not allowed"):
+        limits.check_points(1e8)
+    monkeypatch.setenv("LADRC_JAX_MEMORY_LIMIT_GB", "0.001")
+    with pytest.raises(lj.InputError, match=r"would need about .* GB; allowed 0.001 GB"):
+        limits.check_points(10_000)
+    with pytest.raises(lj.InputError, match="stored rollout of 1,000,000 steps"):
+        limits.check_rollout_memory(1_000_000, 8)
+    monkeypatch.setenv("LADRC_JAX_MEMORY_LIMIT_GB", "lots")
+    with pytest.raises(lj.InputError, match="LADRC_JAX_MEMORY_LIMIT_GB='lots'"):
+        limits.memory_limit_bytes()
+
+
+def test_float32_is_refused_below_its_round_off_dt_only():
+    check_roundoff(FLOAT32_MIN_DT, np.float32)
+    check_roundoff(1e-7, np.float64)
+    with pytest.raises(lj.InputError, match="not allowed in float32"):
+        check_roundoff(FLOAT32_MIN_DT / 2, np.float32)
+
+
+def test_the_reference_is_planned_in_float64_whatever_the_default_dtype():
+    with float64():
+        ref64 = lj.octagon_reference(lj.ArmParams(), dt=1e-3, plan=SHORT)
+    with jax.enable_x64(False):
+        ref32 = lj.octagon_reference(lj.ArmParams(), dt=1e-3, plan=SHORT)
+        assert ref32.q.dtype == jnp.float32
+    # the float32 reference is the float64 one rounded, not a float32 integration of it
+    np.testing.assert_array_equal(np.asarray(ref32.q), np.asarray(ref64.q, np.float32))
