@@ -1,5 +1,6 @@
 """Checkpoints: bitwise round trip, atomic writes, interrupt + resume == uninterrupted."""
 
+import json
 import os
 
 import jax.numpy as jnp
@@ -8,7 +9,8 @@ import pytest
 
 import ladrc_jax as lj
 import ladrc_jax.io as lio
-from tuning.checkpoint import load_checkpoint, save_checkpoint
+from ladrc_jax.errors import InputError
+from tuning.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from tuning.fit import fit
 from tuning.objective import CustomObjective
 
@@ -95,3 +97,74 @@ def test_resume_refuses_a_checkpoint_of_another_run(tmp_path):
     with pytest.raises(ValueError, match="different run"):
         fit(obj, LAD, steps=5, mode="forward", rollouts_per_grad=1.0, checkpoint=ck,
             resume=True, freeze=("b0",), meta={"lr": 0.05})
+
+
+# ---------------------------------------------------------------------------------------
+# damaged checkpoints: every one is refused with the same one-line message, left unchanged
+
+KW = dict(steps=6, mode="forward", rollouts_per_grad=1.0, freeze=("wo",))
+
+
+def _damage(kind, arrays, meta):
+    a, m = dict(arrays), dict(meta)
+    if kind == "no_theta":
+        del a["theta"]
+    elif kind == "rpg_null":
+        m["rollouts_per_grad"] = None
+    elif kind == "theta_shape":
+        a["theta"] = np.zeros((1, a["theta"].shape[1] + 1))
+    elif kind == "iteration_negative":
+        m["iteration"] = -5
+    elif kind == "iteration_beyond":
+        m["iteration"] = 500
+    elif kind == "records_truncated":
+        a["rec_objective"] = a["rec_objective"][:-2]
+    elif kind == "theta_nan":
+        a["theta"] = np.full_like(a["theta"], np.nan)
+    elif kind == "old_version":
+        m["version"] = 1
+    return a, m
+
+
+@pytest.fixture(scope="module")
+def saved_run(tmp_path_factory):
+    ck = tmp_path_factory.mktemp("ck") / "ck.npz"
+    fit(_rosenbrock(), LAD, checkpoint=ck, checkpoint_every=2, **{**KW, "steps": 4})
+    with np.load(ck) as z:
+        arrays = {k: z[k] for k in z.files}
+    return arrays, json.loads(str(arrays.pop("__meta__")))
+
+
+@pytest.mark.parametrize("kind", ["truncated", "empty", "no_theta", "rpg_null", "theta_shape",
+                                  "iteration_negative", "iteration_beyond",
+                                  "records_truncated", "theta_nan", "old_version"])
+def test_damaged_checkpoints_are_refused_and_left_alone(tmp_path, saved_run, kind):
+    ck = tmp_path / "ck.npz"
+    arrays, meta = saved_run
+    np.savez(ck, **arrays, __meta__=np.asarray(json.dumps(meta)))
+    if kind == "truncated":
+        ck.write_bytes(ck.read_bytes()[:300])
+    elif kind == "empty":
+        ck.write_bytes(b"")
+    else:
+        bad_arrays, bad_meta = _damage(kind, arrays, meta)
+        np.savez(ck, **bad_arrays, __meta__=np.asarray(json.dumps(bad_meta)))
+    before = ck.read_bytes()
+    with pytest.raises(CheckpointError, match=rf"checkpoint {ck} is unusable: .+; remove it or"
+                                              " run without --resume$"):
+        fit(_rosenbrock(), LAD, checkpoint=ck, resume=True, **KW)
+    assert ck.read_bytes() == before
+
+
+def test_stale_temporaries_are_removed_and_a_mode_change_is_refused(tmp_path):
+    ck = tmp_path / "ck.npz"
+    stale = tmp_path / ".ck.npz.abc123.tmp"  # what a SIGKILL during a write leaves
+    stale.write_bytes(b"partial")
+    other = tmp_path / ".other.npz.x.tmp"
+    other.write_bytes(b"")
+    fit(_rosenbrock(), LAD, checkpoint=ck, **{**KW, "steps": 2})
+    assert not stale.exists() and other.exists()
+    with pytest.raises(InputError, match="written in forward mode; mode='reverse' is not"):
+        fit(_rosenbrock(), LAD, checkpoint=ck, resume=True, **{**KW, "mode": "reverse"})
+    again = fit(_rosenbrock(), LAD, checkpoint=ck, resume=True, **{**KW, "mode": "auto"})
+    assert again.mode == "forward" and again.iterations == KW["steps"]
