@@ -123,12 +123,18 @@ def is_concrete(tree: Any) -> bool:
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
 
 
+def one_line(value: Any, width: int = 60) -> str:
+    """``repr(value)`` on one line, shortened to about ``width`` characters (for messages)."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
 def as_float_array(name: str, value: Any) -> np.ndarray:
     """``value`` as a float numpy array; ``InputError`` naming ``name`` when it is not numbers."""
     try:
         return np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise InputError(f"{name}={value!r} is not allowed; expected numbers") from None
+        raise InputError(f"{name}={one_line(value)} is not allowed; expected numbers") from None
 
 
 def check_shape(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:

@@ -239,7 +239,8 @@ def check_path(arm: ArmParams, plan: OctagonPlan, margin: float) -> None:
 def check_plan(plan: OctagonPlan, dt: float) -> OctagonPlan:
     """Validate an ``OctagonPlan`` for control period ``dt`` (s); returns it unchanged."""
     check_finite("plan.center", check_shape("plan.center", plan.center, (2,)))
-    check_shape("plan.start_angle", plan.start_angle, ())
+    for f in ("radius", "approach_time", "segment_time", "hold_time", "start_angle"):
+        check_shape(f"plan.{f}", getattr(plan, f), ())
     check_finite("plan.start_angle", plan.start_angle)
     check_range("plan.radius", plan.radius, 0.0)
     for f in ("approach_time", "segment_time"):

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ladrc_jax.errors import InputError
-from ladrc_jax.params import as_float_array, check_finite, check_range, is_concrete
+from ladrc_jax.params import as_float_array, check_finite, check_range, is_concrete, one_line
 from ladrc_jax.planner import OctagonPlan
 
 
@@ -72,8 +72,22 @@ def _base(**kw) -> dict:
              u_max=(np.inf, np.inf), smooth_sat=0.0, viscous=(0.0, 0.0), coulomb=(0.0, 0.0),
              friction_vel=0.01, mass_scale=(1.0, 1.0), armature_scale=(1.0, 1.0))
     d.update(kw)
-    return {k: (jnp.asarray(v, jnp.uint32) if k == "noise_key" else jnp.asarray(v, f))
+    return {k: (_key(v) if k == "noise_key" else jnp.asarray(as_float_array(f"Scenario.{k}", v),
+                                                              f))
             for k, v in d.items()}
+
+
+def _key(value) -> jax.Array:
+    """A raw uint32 PRNG key; ``InputError`` for anything else."""
+    try:
+        arr = np.asarray(value)
+        ok = np.issubdtype(arr.dtype, np.integer) and not np.any(arr < 0)
+    except TypeError:  # a typed key array, for one
+        ok = False
+    if not ok:
+        raise InputError(f"Scenario.noise_key={one_line(value)} is not allowed; expected a"
+                         " uint32 key (jax.random.PRNGKey(seed))")
+    return jnp.asarray(arr, jnp.uint32)
 
 
 def pulses(times, amplitude=DEFAULT_PULSE, duration=DEFAULT_PULSE_LEN) -> dict:
@@ -124,7 +138,7 @@ def scenario(name: str = "nominal", *, plan: OctagonPlan = OctagonPlan(), seed: 
     fields = {**table[name], **overrides}
     if seed is not None:
         fields["noise_key"] = jax.random.PRNGKey(seed)
-    return check_scenario(Scenario(**_base(**fields)))
+    return check_scenario(Scenario(**_base(**fields)), batch_shape=())
 
 
 # trailing shape of each field (K: the number of pulses, any)
@@ -134,9 +148,8 @@ FIELD_SHAPES = {"payload": (), "dist_t": ("K",), "dist_len": ("K",), "dist_amp":
                 "mass_scale": (2,), "armature_scale": (2,)}
 
 
-def _check_shapes(s: Scenario) -> None:
-    """Every field has its ``FIELD_SHAPES`` shape after the batch shape of ``payload``."""
-    batch = np.shape(s.payload)
+def _check_shapes(s: Scenario, batch: tuple) -> None:
+    """Every field has its ``FIELD_SHAPES`` shape after the ``batch`` shape."""
     k = np.shape(s.dist_t)[-1] if np.ndim(s.dist_t) > len(batch) else None
     for f, trailing in FIELD_SHAPES.items():
         want = batch + tuple(k if d == "K" else d for d in trailing)
@@ -148,14 +161,15 @@ def _check_shapes(s: Scenario) -> None:
             raise InputError(f"Scenario.{f}: shape {got} is not allowed; expected {shown}{pulses}")
 
 
-def check_scenario(s: Scenario) -> Scenario:
+def check_scenario(s: Scenario, batch_shape: tuple | None = None) -> Scenario:
     """Validate a concrete ``Scenario`` (shapes, finite values, ranges); returns it unchanged.
 
-    A batch of scenarios (``stack_scenarios``) is checked with the batch shape of ``payload``.
+    ``batch_shape``: the leading shape of a batch of scenarios (``stack_scenarios``); by
+    default that of ``payload``.
     """
     if not is_concrete(s):
         return s
-    _check_shapes(s)
+    _check_shapes(s, np.shape(s.payload) if batch_shape is None else tuple(batch_shape))
     for f in Scenario._fields:
         if f != "noise_key":
             as_float_array(f"Scenario.{f}", getattr(s, f))
