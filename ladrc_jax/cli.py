@@ -1,7 +1,9 @@
 """Command-line interface: ``ladrc-jax demo | simulate | ...``.
 
-Exit status: 0 success, 2 bad arguments (one-line message naming the argument), 1 other
-failure. Other packages add subcommands through the entry-point group
+Exit status: 0 success; 2 bad input: an argument, a file, an output directory that cannot be
+written (``ladrc_jax.errors.InputError``, a one-line message naming it); 1 a bug (the
+traceback is printed); 128 + N killed by signal N after saving what can be saved (130 for
+Ctrl-C, 143 for SIGTERM). Other packages add subcommands through the entry-point group
 ``ladrc_jax.commands``: each entry point is a function ``register(subparsers)`` that adds a
 parser and sets ``func=callable(args) -> int`` as its default.
 """
@@ -19,12 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ladrc_jax.errors import InputError
+
 DEMO_SCENARIOS = ("nominal", "payload", "corner_steps", "edge_steps")
 PAPER_TABLES = ("simulation", "experiment")
 LADRC_KEYS, PID_KEYS = ("wc", "wo", "b0"), ("kp", "ki", "kd")
 
 
-class UsageError(Exception):
+class UsageError(InputError):
     """A bad command-line value; reported in one line with exit status 2."""
 
 
@@ -235,7 +239,7 @@ def load_gains_file(path: Path):
     gains = cls(**fields)
     try:
         check_gains(gains)
-    except ValueError as exc:
+    except InputError as exc:
         field = re.search(r"Gains\.(\w+)", str(exc))
         key = prefix + (field.group(1) if field else "")
         raise UsageError(f"argument --gains: {path}: key {key!r}: {exc}") from None
@@ -271,7 +275,7 @@ def _gains_from_args(args):
     g = g._replace(**upd)
     try:
         check_gains(g)
-    except ValueError as exc:
+    except InputError as exc:
         raise UsageError(f"argument --gains: {exc}") from None
     return g
 
@@ -328,9 +332,10 @@ def run_demo(args) -> int:
     from tqdm import tqdm
 
     import ladrc_jax as lj
-    from ladrc_jax.io import save_figure, write_json
+    from ladrc_jax.io import prepare_output_dir, save_figure, write_json
     from ladrc_jax.plots import error_figure, tracking_figure
 
+    prepare_output_dir(args.out)
     t0 = time.perf_counter()
     arm = lj.ArmParams()
     ref = lj.octagon_reference(arm, dt=args.dt)
@@ -434,7 +439,7 @@ def _run_analyze(args) -> int:
 
     import ladrc_jax as lj
     from ladrc_jax.analysis import analyze_with_figures
-    from ladrc_jax.io import json_safe, save_figure, write_json
+    from ladrc_jax.io import json_safe, prepare_output_dir, save_figure, write_json
     from ladrc_jax.plots import margin_figures
 
     if args.dt > 0.05:
@@ -443,6 +448,7 @@ def _run_analyze(args) -> int:
     if args.armature is not None:
         arm = arm._replace(armature=tuple(args.armature))
     gains = _gains_from_args(args)
+    prepare_output_dir(args.out)
     if (args.controller == "ladrc" and args.eso == "zoh"
             and not np.allclose(np.asarray(gains.alpha, float), (3.0, 3.0, 1.0))):
         raise UsageError(f"argument --eso: zoh needs alpha = (3, 3, 1), the gains have alpha ="
@@ -477,13 +483,14 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (UsageError, ValueError) as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    except InputError as exc:  # bad input of any kind; other exceptions are bugs
+        msg = " ".join(str(exc).split()) or type(exc).__name__
         print(f"ladrc-jax {args.command}: error: {msg}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", 2)  # tuning.checkpoint.Terminated carries it
         print("ladrc-jax: interrupted", file=sys.stderr)
-        return 130
+        return 128 + signum
 
 
 if __name__ == "__main__":

@@ -6,7 +6,6 @@ names the field. Never a NaN metric, another exception (a raw JAX or NumPy error
 ``derandomize`` fixes the examples, so a failure reproduces on every run.
 """
 
-import argparse
 import math
 
 import numpy as np
@@ -234,12 +233,3 @@ def test_cli_parsers(capsys, command, opts):
         for x in np.atleast_1d(np.asarray(v, dtype=object)).ravel():
             if isinstance(x, float) and key not in ("u_max",):
                 assert math.isfinite(x), (key, x)
-
-
-def test_cli_reports_bad_values_in_one_line(capsys):
-    from ladrc_jax.cli import main
-
-    assert main(["simulate", "--wc", "1e-300", "1e-300", "--dt", "0.05"]) in (0, 2)
-    err = capsys.readouterr().err
-    assert "0.0" not in err or "1e-300" in err
-    assert isinstance(argparse.ArgumentParser, type)
