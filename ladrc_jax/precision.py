@@ -3,7 +3,7 @@
 In float32 the state update q + dt qd of a rollout loses the increment's digits once
 dt |qd| nears eps |q| (eps = 1.2e-7): round-off then grows like 1 / dt and, below
 ``FLOAT32_MIN_DT``, is the larger part of the tracking error (measured by
-``benchmarks/bench_float32.py``; docs/model.md, "Float32 round-off"). The planner always
+``benchmarks/bench_float32.py``; README, "Limits and errors"). The planner always
 integrates its reference in float64 (``float64``), so the reference does not drift whatever
 the rollout dtype.
 """
