@@ -168,3 +168,23 @@ def test_stale_temporaries_are_removed_and_a_mode_change_is_refused(tmp_path):
         fit(_rosenbrock(), LAD, checkpoint=ck, resume=True, **{**KW, "mode": "reverse"})
     again = fit(_rosenbrock(), LAD, checkpoint=ck, resume=True, **{**KW, "mode": "auto"})
     assert again.mode == "forward" and again.iterations == KW["steps"]
+
+
+def test_resume_and_fresh_runs_are_checked_before_any_work(tmp_path, saved_run):
+    from tuning.fit import check_fresh, check_resume
+
+    ck = tmp_path / "ck.npz"
+    with pytest.raises(InputError, match="no checkpoint"):
+        check_resume(ck)
+    arrays, meta = saved_run
+    np.savez(ck, **arrays, __meta__=np.asarray(json.dumps(meta)))
+    assert check_resume(ck, "forward", 10)["iteration"] == 4
+    with pytest.raises(InputError, match="mode='reverse' is not allowed on resume"):
+        check_resume(ck, "reverse")
+    with pytest.raises(InputError, match="at iteration 4, beyond steps=3"):
+        check_resume(ck, "auto", 3)
+    with pytest.raises(InputError, match="of an earlier run exists"):
+        check_fresh(ck)
+    check_fresh(ck, force=True)
+    assert not ck.exists()
+    check_fresh(ck)  # nothing there: a fresh run may start

@@ -6,6 +6,8 @@ names the field. Never a NaN metric, another exception (a raw JAX or NumPy error
 ``derandomize`` fixes the examples, so a failure reproduces on every run.
 """
 
+import contextlib
+import io
 import math
 
 import numpy as np
@@ -30,9 +32,9 @@ number = st.one_of(st.sampled_from(SPECIAL), st.floats(-1e4, 1e4, allow_nan=Fals
 positive = st.one_of(st.sampled_from(SPECIAL), st.floats(1e-3, 1e4))
 
 
-def values(element=number):
-    """A scalar, a (2,) array (the usual per-joint shape), an array of another shape, or junk."""
-    shapes = st.sampled_from([(), (2,), (2,), (2,), (1,), (3,), (2, 2), (0,)])
+def values(element=number, usual=(2,)):
+    """An array of the ``usual`` shape (often), of another shape, or junk."""
+    shapes = st.sampled_from([usual] * 4 + [(), (2,), (1,), (3,), (2, 2), (0,)])
     return st.one_of(
         shapes.flatmap(lambda s: st.lists(element, min_size=int(np.prod(s)),
                                           max_size=int(np.prod(s))).map(
@@ -65,8 +67,9 @@ def _simulate(arm=lj.ArmParams(), gains=LAD, ref=REF, scen=None, **kw):
 
 
 @FUZZ
-@given(field=st.sampled_from(lj.ArmParams._fields), value=values(positive))
-def test_arm_params(field, value):
+@given(field=st.sampled_from(lj.ArmParams._fields), data=st.data())
+def test_arm_params(field, data):
+    value = data.draw(values(positive, (2,) if field == "armature" else ()))
     arm = lj.ArmParams()._replace(**{field: value})
     try:
         lj.check_arm(arm)
@@ -104,7 +107,8 @@ def test_scenarios(name, field, data):
         over = {"dist_t": [data.draw(number)], "dist_len": [data.draw(number)],
                 "dist_amp": [[data.draw(number), data.draw(number)]]}
     else:
-        over = {field: data.draw(values(positive))}
+        usual = dict(lj.scenarios.FIELD_SHAPES)[field]
+        over = {field: data.draw(values(positive, usual))}
     try:
         scen = lj.scenario(name, plan=PLAN, **over)
     except Exception as exc:  # noqa: BLE001
@@ -120,7 +124,8 @@ def test_scenarios(name, field, data):
 @FUZZ
 @given(field=st.sampled_from(lj.OctagonPlan._fields), data=st.data())
 def test_plans(field, data):
-    value = data.draw(values(st.one_of(st.sampled_from(SPECIAL), st.floats(-0.5, 0.5))))
+    value = data.draw(values(st.one_of(st.sampled_from(SPECIAL), st.floats(-0.5, 0.5)),
+                             (2,) if field == "center" else ()))
     plan = PLAN._replace(**{field: value})
     try:
         ref = lj.octagon_reference(lj.ArmParams(), dt=DT, plan=plan)
@@ -161,12 +166,12 @@ def test_references(field, index, value, cut):
     check_outcome(out)
 
 
-@FUZZ
+@settings(FUZZ, max_examples=25)
 @given(kw=st.fixed_dictionaries({}, optional={
     "integrator": st.sampled_from(["rk4", "euler", "semi_implicit", "rk45", ""]),
     "eso": st.sampled_from(["zoh", "euler", "euler_delayed", "exact"]),
     "substeps": st.one_of(st.integers(-2, 3), st.sampled_from([1.5, "2", None])),
-    "diverge_threshold": st.one_of(st.sampled_from(SPECIAL), st.floats(1e-3, 10.0))}))
+    "diverge_threshold": st.sampled_from(SPECIAL + [0.05, 3.0])}))  # static: one compile each
 def test_simulate_options(kw):
     try:
         out = _simulate(**kw)
@@ -222,10 +227,11 @@ ARG = st.sampled_from(["1", "0", "-1", "1e-300", "nan", "inf", "abc", "0.05", "1
            ["--dt", "--wc", "--wo", "--b0", "--kp", "--payload", "--armature", "--seed",
             "--iterations", "--lr", "--segment-time", "--steady-start", "--chunk", "--theta2",
             "--scenario", "--grid"]), st.lists(ARG, min_size=0, max_size=3)), max_size=4))
-def test_cli_parsers(capsys, command, opts):
+def test_cli_parsers(command, opts):
     argv = [command] + [x for o, vs in opts for x in (o, *vs)]
-    args = _parse(argv)
-    err = capsys.readouterr().err
+    with contextlib.redirect_stderr(io.StringIO()) as buf:
+        args = _parse(argv)
+    err = buf.getvalue()
     if args is None:
         assert len(err.strip().splitlines()) <= 2 and "error:" in err, err  # usage + 1 line
         return

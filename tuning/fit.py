@@ -39,6 +39,7 @@ from __future__ import annotations
 import json
 import time
 from functools import partial
+from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -401,6 +402,38 @@ def check_state(path, arrays: dict, meta: dict) -> tuple[int, int]:
     return k, n
 
 
+def check_resume(path, mode: str = "auto", steps: int | None = None) -> dict:
+    """Before any work: ``path`` is a usable checkpoint (``check_state``) that a resume with
+    ``mode`` and ``steps`` can continue; returns its metadata. ``CheckpointError`` for an
+    unusable file, ``InputError`` for a mode or step count it cannot continue with."""
+    if not Path(path).is_file():
+        raise InputError(f"argument --resume: no checkpoint {str(path)!r} to resume from")
+    arrays, meta = load_checkpoint(path)
+    check_state(path, arrays, meta)
+    _check_continuation(path, meta, mode, steps)
+    return meta
+
+
+def _check_continuation(path, meta: dict, mode: str, steps: int | None) -> None:
+    if mode not in ("auto", meta["mode"]):
+        raise InputError(f"checkpoint {path} was written in {meta['mode']} mode; mode={mode!r}"
+                         f" is not allowed on resume (give {meta['mode']!r} or 'auto')")
+    if steps is not None and meta["iteration"] > steps:
+        raise InputError(f"checkpoint {path} is at iteration {meta['iteration']}, beyond"
+                         f" steps={steps}; allowed steps >= {meta['iteration']}")
+
+
+def check_fresh(path, force: bool = False) -> None:
+    """Before a run that starts over: refuse to replace the checkpoint ``path`` of an earlier
+    run (``InputError``) unless ``force``, which removes it."""
+    path = Path(path)
+    if path.exists() and not force:
+        raise InputError(f"checkpoint {path} of an earlier run exists; continue it with"
+                         " --resume, or remove it to start over")
+    if force:
+        path.unlink(missing_ok=True)
+
+
 def _load(path, fingerprint, opt_template, dtype, steps, mode):
     arrays, meta = load_checkpoint(path)
     k, n = check_state(path, arrays, meta)
@@ -410,12 +443,7 @@ def _load(path, fingerprint, opt_template, dtype, steps, mode):
                       if saved.get(k) != fingerprint.get(k))
         raise InputError(f"checkpoint {str(path)!r} belongs to a different run (differs in"
                          f" {diff}); remove it or drop --resume")
-    if mode not in ("auto", meta["mode"]):
-        raise InputError(f"checkpoint {path} was written in {meta['mode']} mode; mode={mode!r}"
-                         f" is not allowed on resume (give {meta['mode']!r} or 'auto')")
-    if meta["iteration"] > steps:
-        raise InputError(f"checkpoint {path} is at iteration {meta['iteration']}, beyond"
-                         f" steps={steps}; allowed steps >= {meta['iteration']}")
+    _check_continuation(path, meta, mode, steps)
     want = tuple(np.shape(jax.tree_util.tree_leaves(opt_template)[0]))[:1]
     if (k,) != want or np.dtype(arrays["theta"].dtype) != np.dtype(dtype):
         raise InputError(f"checkpoint {path} holds {k} member(s) of {n} coordinates in"
