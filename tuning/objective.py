@@ -443,7 +443,7 @@ def make_objective(arm: lj.ArmParams | None = None, scenarios: Sequence = DEFAUL
     arm = lj.ArmParams() if arm is None else arm
     lj.check_arm(arm)
     check_range("noise_std", noise_std, 0.0, lo_open=False)
-    check_range("u_max", u_max, 0.0)
+    check_range("u_max", u_max, 0.0, allow_inf=True)  # inf: no limit
     names, scens = build_scenarios(scenarios, plan=plan, seed=seed, noise_std=noise_std,
                                    u_max=u_max)
     if reference is None:
