@@ -3,6 +3,7 @@
 # first: XLA_FLAGS must be set before anything makes JAX create its backend
 from ladrc_jax import xla_options  # noqa: F401
 from ladrc_jax.dynamics import (
+                                base_coefficients,
                                 bias_forces,
                                 forward_dynamics,
                                 inertia_coefficients,
@@ -34,15 +35,29 @@ from ladrc_jax.params import (
                                 paper_gains,
 )
 from ladrc_jax.planner import (
+                                ESCAPES,
                                 OctagonPlan,
                                 Reference,
                                 check_reference,
+                                clik_reference,
                                 octagon_reference,
                                 quintic_coefficients,
 )
 
 __version__ = "0.1.0"
 from ladrc_jax.controllers import Controller, LADRCState, PIDState, ladrc, ladrc_law, pid
+from ladrc_jax.files import (
+                                PLAN_KINDS,
+                                FileFormatError,
+                                load_arm,
+                                load_gains,
+                                load_plan,
+                                load_scenario,
+                                save_arm,
+                                save_gains,
+                                save_plan,
+                                save_scenario,
+)
 from ladrc_jax.metrics import METRIC_KEYS, metric_arrays, tracking_loss, tracking_metrics
 from ladrc_jax.observer import ESO_METHODS, continuous_eso, discrete_eso, leso_gains
 from ladrc_jax.rollout import (
@@ -78,9 +93,12 @@ from ladrc_jax.theory import (
     loop_jacobian,
     loop_spectral_radius,
     observer_constants,
+    observer_error_at,
     observer_errors,
     observer_polynomial,
     operating_point,
+    reference_disturbance,
+    reference_disturbance_rate,
     routh_hurwitz,
     spectral_abscissa,
     spectral_radius,
@@ -88,8 +106,20 @@ from ladrc_jax.theory import (
     steady_observer_error,
     steady_tracking_error,
     theorem1_bound,
+    theorem1_restart,
+    theorem1_time,
     theorem2_bound,
+    theorem2_time,
     tracking_bound,
+    tracking_error_at,
     tracking_errors,
     true_input_gains,
+    window_bounds,
+)
+from ladrc_jax.trajectories import (
+                                CirclePlan,
+                                WaypointPlan,
+                                circle_reference,
+                                csv_reference,
+                                waypoint_reference,
 )

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ladrc_jax.cli_files import add_file_options, arm_from_args, reference_from_args, start_gains
 from ladrc_jax.errors import InputError
 
 DEMO_SCENARIOS = ("nominal", "payload", "corner_steps", "edge_steps")
@@ -85,17 +86,19 @@ def _add_demo(sub) -> None:
     p.add_argument("--out", type=Path, default=Path("demo_out"), help="output directory")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     _sim_options(p)
+    add_file_options(p, gains=True)
     p.set_defaults(func=run_demo)
 
 
 def gains_source(text: str):
-    """``--gains``: a table name (``simulation``, ``experiment``) or a JSON file (a Path)."""
+    """``--gains``: a table name (``simulation``, ``experiment``) or a gains file (a Path):
+    TOML (``ladrc_jax.files``) or JSON."""
     if text in PAPER_TABLES:
         return text
     path = Path(text)
     if not path.is_file():
         raise argparse.ArgumentTypeError(
-            f"{text!r} is neither {' nor '.join(PAPER_TABLES)} nor an existing JSON file")
+            f"{text!r} is neither {' nor '.join(PAPER_TABLES)} nor an existing gains file")
     return path
 
 
@@ -104,7 +107,8 @@ def _gain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=("ladrc", "pid"), default=None,
                    help="controller (default: the gains file's kind, else ladrc)")
     p.add_argument("--gains", type=gains_source, default="simulation", metavar="SOURCE",
-                   help="start from Table 1 (simulation), Table 3 (experiment) or a JSON file:"
+                   help="start from Table 1 (simulation), Table 3 (experiment), a gains TOML"
+                   " file (docs/files.md; tune writes one) or a JSON file:"
                    ' {"wc": [..], "wo": [..], "b0": [..]} (or kp, ki, kd, tf for PID) or a'
                    " tuning report.json (its final gains)")
     two = dict(nargs=2, metavar=("J1", "J2"))
@@ -123,11 +127,26 @@ def _add_simulate(sub) -> None:
     p = sub.add_parser("simulate", help="one rollout; prints metrics",
                        description="Simulate one controller in one scenario and print metrics.")
     _gain_options(p)
-    p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
+    p.add_argument("--scenario", type=scenario_source(SCENARIOS), default="nominal",
+                   metavar="NAME|FILE", help=f"one of {', '.join(SCENARIOS)} or a scenario"
+                   " file (TOML, docs/files.md)")
     p.add_argument("--payload", type=nonneg_float, help="tip payload (kg); overrides scenario")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     _sim_options(p)
+    add_file_options(p)
     p.set_defaults(func=run_simulate)
+
+
+def scenario_source(names):
+    """``--scenario``: one of ``names`` or an existing scenario file (a Path)."""
+    def parse(text: str):
+        if text in names:
+            return text
+        if Path(text).is_file():
+            return Path(text)
+        raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from"
+                                         f" {', '.join(names)}, or give a scenario file)")
+    return parse
 
 
 def finite_float(text: str) -> float:
@@ -162,6 +181,7 @@ def _add_analyze(sub) -> None:
     p.add_argument("--out", type=Path, default=Path("analyze_out"),
                    help="output directory (default analyze_out)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    add_file_options(p)
     p.set_defaults(func=run_analyze)
 
 
@@ -201,6 +221,13 @@ def load_gains_file(path: Path):
     whose gains are at ``report["final"]["gains"]``. Errors name the file and the key."""
     from ladrc_jax.params import LADRCGains, PIDGains, check_gains
 
+    if Path(path).suffix.lower() == ".toml":
+        from ladrc_jax.files import load_gains
+
+        try:
+            return load_gains(path)
+        except InputError as exc:
+            raise UsageError(f"argument --gains: {exc}") from None
     try:
         data = json.loads(Path(path).read_text())
     except OSError as exc:
@@ -290,16 +317,22 @@ def _metric_lines(m: dict) -> str:
 def run_simulate(args) -> int:
     import ladrc_jax as lj
 
-    arm = lj.ArmParams()
-    if args.armature is not None:
-        arm = arm._replace(armature=tuple(args.armature))
+    arm = arm_from_args(args)
     gains = _gains_from_args(args)
-    over = {} if args.payload is None else {"payload": args.payload}
-    scen = lj.scenario(args.scenario, **over)
-    ref = lj.octagon_reference(arm, dt=args.dt)
+    if isinstance(args.scenario, Path):
+        try:
+            scen = lj.load_scenario(args.scenario)
+        except InputError as exc:
+            raise UsageError(f"argument --scenario: {exc}") from None
+        if args.payload is not None:
+            scen = scen._replace(payload=np.asarray(args.payload, scen.payload.dtype))
+    else:
+        over = {} if args.payload is None else {"payload": args.payload}
+        scen = lj.scenario(args.scenario, **over)
+    ref = reference_from_args(args, arm, args.dt)
     out = lj.simulate(arm, gains, ref, scen, dt=args.dt, integrator=args.integrator, eso=args.eso)
     m = lj.tracking_metrics(out)
-    m = {"controller": args.controller, "scenario": args.scenario, **m}
+    m = {"controller": args.controller, "scenario": str(args.scenario), **m}
     if m["diverged"]:
         print(f"ladrc-jax: warning: the simulation diverged at t = {m['diverged_time_s']:.3f} s;"
               " error metrics are reported as null", file=sys.stderr)
@@ -314,14 +347,30 @@ def run_simulate(args) -> int:
 
 def _table(results: dict) -> str:
     head = (f"{'scenario':<14}{'controller':<11}{'rms (mm)':>10}{'max (mm)':>10}"
-            f"{'rms x':>9}{'rms y':>9}{'rms u (Nm)':>12}  diverged")
+            f"{'max>0.2s':>10}{'rms x':>9}{'rms y':>9}{'rms u (Nm)':>12}  diverged")
     lines = [head, "-" * len(head)]
     for scen, by_ctrl in results.items():
         for ctrl, m in by_ctrl.items():
+            after = m.get("max_error_after_start_m")
+            after = "-" if after is None else f"{after * 1e3:.4f}"
             lines.append(f"{scen:<14}{ctrl:<11}{m['rms_error_m'] * 1e3:>10.4f}"
-                         f"{m['max_error_m'] * 1e3:>10.4f}{m['rms_x_m'] * 1e3:>9.4f}"
+                         f"{m['max_error_m'] * 1e3:>10.4f}{after:>10}{m['rms_x_m'] * 1e3:>9.4f}"
                          f"{m['rms_y_m'] * 1e3:>9.4f}{m['rms_torque_Nm']:>12.4f}  {m['diverged']}")
     return "\n".join(lines)
+
+
+START_WINDOW_S = 0.2  # the singular-start escape is over by then (docs/model.md)
+
+
+def _start_split(out) -> dict:
+    """Max Cartesian error (m) in the first ``START_WINDOW_S`` and after it (None if the run
+    diverged), so that a table shows whether the start sets the maximum."""
+    if bool(out.diverged):
+        return {"max_error_start_m": None, "max_error_after_start_m": None}
+    e = np.linalg.norm(np.asarray(out.x) - np.asarray(out.x_ref), axis=-1)
+    first = np.asarray(out.t) < START_WINDOW_S
+    return {"max_error_start_m": float(e[first].max()),
+            "max_error_after_start_m": float(e[~first].max())}
 
 
 def run_demo(args) -> int:
@@ -337,19 +386,22 @@ def run_demo(args) -> int:
 
     prepare_output_dir(args.out)
     t0 = time.perf_counter()
-    arm = lj.ArmParams()
-    ref = lj.octagon_reference(arm, dt=args.dt)
-    lad, pid = lj.paper_gains("simulation")
+    arm = arm_from_args(args)
+    ref = reference_from_args(args, arm, args.dt)
+    lad, pid = start_gains(args.gains)
+    title = {"simulation": "Table 1", "experiment": "Table 3"}.get(str(args.gains),
+                                                                   Path(args.gains).name)
     results, figures = {}, []
     for name in tqdm(DEMO_SCENARIOS, desc="demo", unit="scenario", file=sys.stderr,
                      disable=None):
         scen = lj.scenario(name)
         runs = {label: lj.simulate(arm, g, ref, scen, dt=args.dt, integrator=args.integrator,
                                    eso=args.eso) for label, g in (("LADRC", lad), ("PID", pid))}
-        results[name] = {k: lj.tracking_metrics(v) for k, v in runs.items()}
+        results[name] = {k: {**lj.tracking_metrics(v), **_start_split(v)}
+                         for k, v in runs.items()}
         events = np.asarray(scen.dist_t) if np.size(scen.dist_t) else None
         figures.append((f"tracking_{name}.png",
-                        tracking_figure(runs, f"{name}: Table 1 LADRC vs PID", events)))
+                        tracking_figure(runs, f"{name}: {title} LADRC vs PID", events)))
         figures.append((f"error_{name}.png", error_figure(runs, f"{name}: |error|", events)))
     out = args.out
     for fname, fig in figures:
@@ -357,6 +409,7 @@ def run_demo(args) -> int:
         plt.close(fig)
     meta = {"gains": {"LADRC": lad._asdict(), "PID": pid._asdict()}, "dt": args.dt,
             "integrator": args.integrator, "eso": args.eso, "arm": arm._asdict(),
+            "gains_source": str(args.gains), "plan": None if args.plan is None else str(args.plan),
             "wall_time_s": time.perf_counter() - t0}
     write_json(out / "metrics.json", {"results": results, "config": meta})
     if args.json:
@@ -437,27 +490,26 @@ def _run_analyze(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    import ladrc_jax as lj
     from ladrc_jax.analysis import analyze_with_figures
     from ladrc_jax.io import json_safe, prepare_output_dir, save_figure, write_json
     from ladrc_jax.plots import margin_figures
 
     if args.dt > 0.05:
         raise UsageError(f"argument --dt: {args.dt} is out of range; allowed (0, 0.05]")
-    arm = lj.ArmParams()
-    if args.armature is not None:
-        arm = arm._replace(armature=tuple(args.armature))
+    arm = arm_from_args(args)
     gains = _gains_from_args(args)
     prepare_output_dir(args.out)
+    reference = None if args.plan is None else reference_from_args(args, arm, args.dt)
     if (args.controller == "ladrc" and args.eso == "zoh"
             and not np.allclose(np.asarray(gains.alpha, float), (3.0, 3.0, 1.0))):
         raise UsageError(f"argument --eso: zoh needs alpha = (3, 3, 1), the gains have alpha ="
                          f" {np.asarray(gains.alpha, float).tolist()} (use --eso euler)")
     report, curves = analyze_with_figures(arm, gains, args.dt, args.eso, args.payload,
-                                          args.theta2)
+                                          args.theta2, reference=reference)
     source = str(args.gains)
     report["config"].update({"gains_source": source,
                              "theta2_source": "--theta2" if args.theta2 else
+                             f"--plan {args.plan}" if args.plan else
                              "default octagon reference (margins.envelope)"})
     out = args.out
     kind = args.controller.upper()

@@ -1,0 +1,145 @@
+"""`ladrc-jax tune` under faults: damaged checkpoints, resumes that cannot continue,
+signals. Every refusal exits 2 with one line, before any work, and overwrites nothing."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ladrc_jax as lj
+from ladrc_jax.cli import main
+from tuning.checkpoint import Terminated, interrupt_on
+from tuning.fit import fit
+from tuning.objective import CustomObjective
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--approach-time", "0.3", "--segment-time", "0.1", "--scenarios", "nominal@0.5",
+        "--integrator", "euler", "--mode", "forward"]
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    """The arrays and metadata of a real checkpoint (a quick run of the same loop)."""
+    ck = tmp_path_factory.mktemp("ck") / "checkpoint.npz"
+    obj = CustomObjective(lambda g, w: jnp.sum(jnp.log(g.wc) ** 2))
+    fit(obj, lj.paper_gains()[0], steps=3, mode="forward", rollouts_per_grad=1.0,
+        checkpoint=ck)
+    with np.load(ck) as z:
+        arrays = {k: z[k] for k in z.files}
+    return arrays, json.loads(str(arrays.pop("__meta__")))
+
+
+def _write(path, arrays, meta):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as f:
+        np.savez(f, **arrays, __meta__=np.asarray(json.dumps(meta)))
+
+
+DAMAGE = {
+    "truncated": lambda p, a, m: p.write_bytes(p.read_bytes()[:200]),
+    "empty": lambda p, a, m: p.write_bytes(b""),
+    "no_theta": lambda p, a, m: _write(p, {k: v for k, v in a.items() if k != "theta"}, m),
+    "rpg_null": lambda p, a, m: _write(p, a, {**m, "rollouts_per_grad": None}),
+    "theta_shape": lambda p, a, m: _write(p, {**a, "theta": np.zeros((1, 5))}, m),
+    "iteration_negative": lambda p, a, m: _write(p, a, {**m, "iteration": -5}),
+    "iteration_beyond": lambda p, a, m: _write(p, a, {**m, "iteration": 500}),
+    "records_truncated": lambda p, a, m: _write(p, {**a, "rec_theta": a["rec_theta"][:-1]}, m),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(DAMAGE))
+def test_damaged_checkpoint_exits_2_with_the_message_and_nothing_is_overwritten(
+        tmp_path, capsys, checkpoint, kind):
+    ck = tmp_path / "out" / "checkpoint.npz"
+    _write(ck, *checkpoint)
+    DAMAGE[kind](ck, *checkpoint)
+    before = {p.name: p.read_bytes() for p in ck.parent.iterdir()}
+    t0 = time.perf_counter()
+    assert main(["tune", *TINY, "--resume", "--out", str(ck.parent)]) == 2
+    assert time.perf_counter() - t0 < 5  # refused before any compilation
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].endswith("; remove it or run without --resume")
+    assert f"checkpoint {ck} is unusable: " in err[0]
+    assert {p.name: p.read_bytes() for p in ck.parent.iterdir()} == before
+
+
+def test_runs_that_cannot_continue_are_refused_before_any_work(tmp_path, capsys, checkpoint):
+    ck = tmp_path / "out" / "checkpoint.npz"
+    _write(ck, *checkpoint)  # written in forward mode
+    before = ck.read_bytes()
+    assert main(["tune", *TINY, "--mode", "reverse", "--resume", "--out", str(ck.parent)]) == 2
+    assert main(["tune", *TINY, "--out", str(ck.parent)]) == 2  # would replace it
+    assert main(["tune", *TINY, "--scenarios", "nominal", "nominal", "--out",
+                 str(tmp_path / "dup")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3
+    assert "mode='reverse' is not allowed on resume" in err[0]
+    assert "of an earlier run exists" in err[1] and "--resume" in err[1]
+    assert "nominal" in err[2] and "more than once" in err[2]
+    assert ck.read_bytes() == before and not (tmp_path / "dup").exists()
+
+
+def test_sigterm_is_handled_like_ctrl_c():
+    with pytest.raises(Terminated) as exc, interrupt_on():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # the handler raises at once
+    assert exc.value.signum == signal.SIGTERM and isinstance(exc.value, KeyboardInterrupt)
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # restored
+
+
+def _tune(out, *extra):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("JAX_ENABLE_X64", None)
+    return subprocess.Popen([sys.executable, "-m", "ladrc_jax.cli", "tune", *TINY,
+                             "--iterations", "6", "--checkpoint-every", "1", "--baseline",
+                             "none", "--no-constraints", "--out", str(out), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _wait_for(path: Path, proc, timeout=300.0):
+    t0 = time.monotonic()
+    while not path.exists():
+        assert proc.poll() is None and time.monotonic() - t0 < timeout
+        time.sleep(0.05)
+
+
+@pytest.mark.slow
+def test_tune_signals_sigkill_sigterm_then_resume_equals_the_uninterrupted_run(tmp_path):
+    rng = np.random.default_rng(5)
+    out = tmp_path / "split"
+    ck = out / "checkpoint.npz"
+    # SIGINT before the first checkpoint: nothing saved, and the message says so
+    proc = _tune(out)
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130 and "nothing saved" in err and not ck.exists()
+    # SIGKILL twice at random points after a checkpoint, SIGTERM once: state saved, 143
+    for k, sig in enumerate((signal.SIGKILL, signal.SIGKILL, signal.SIGTERM)):
+        proc = _tune(out, *(["--resume"] if ck.exists() else []))
+        _wait_for(ck, proc) if k == 0 else time.sleep(0.5)
+        time.sleep(float(rng.uniform(0.0, 2.0)))
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=300)
+        if proc.returncode == 0:
+            break
+        assert proc.returncode == (-signal.SIGKILL if sig == signal.SIGKILL else 143), err
+        if sig == signal.SIGTERM:
+            assert "state saved" in err
+    proc = _tune(out, "--resume")
+    assert proc.wait(timeout=600) == 0
+    whole = tmp_path / "whole"
+    assert _tune(whole).wait(timeout=600) == 0
+    a, b = (json.loads((d / "report.json").read_text()) for d in (out, whole))
+    assert a["iterations"] == b["iterations"] == 6
+    for key in ("wc", "wo", "b0"):
+        np.testing.assert_allclose(a["final"]["gains"][key], b["final"]["gains"][key],
+                                   rtol=1e-6)
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
