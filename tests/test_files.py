@@ -250,6 +250,6 @@ def test_wrong_kind_is_named(tmp_path):
 def test_save_refuses_a_batch(tmp_path):
     g = lj.paper_gains()[0]
     batch = g._replace(wc=np.ones((3, 2)))
-    with pytest.raises(ValueError, match=r"LADRCGains.wc has shape \(3, 2\)"):
+    with pytest.raises(ValueError, match=r"LADRCGains.wc: shape \(3, 2\) .*expected \(2,\)"):
         lj.save_gains(tmp_path / "g.toml", batch)
     assert not (tmp_path / "g.toml").exists()
