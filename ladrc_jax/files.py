@@ -548,6 +548,12 @@ def _octagon(t: Table, arm: ArmParams, dt: float, path: Path):
     return octagon_reference(arm, dt, plan=OctagonPlan(**geo), **clik_options(t))
 
 
+def _fourier(t: Table, arm: ArmParams, dt: float, path: Path):
+    from ladrc_jax.excitation import build_fourier
+
+    return build_fourier(t, arm, dt, path)
+
+
 # [plan] kind -> builder(table, arm, dt, path) -> Reference. A builder calls ``table.allow``
 # with its keys (``kind`` included) and reads them with the typed getters, so every error
 # names its key; ``path`` is the plan file (data files named in it resolve from its folder).
@@ -639,7 +645,9 @@ def _csv(t: Table, arm: ArmParams, dt: float, path: Path):
     return csv_reference(arm, dt, data, boundary=boundary, **clik_options(t))
 
 
-PLAN_KINDS.update(octagon=_octagon, waypoints=_waypoints, circle=_circle, csv=_csv)
+PLAN_KINDS.update(
+    octagon=_octagon, waypoints=_waypoints, circle=_circle, csv=_csv, fourier=_fourier
+)
 
 
 def load_plan(path: str | os.PathLike, arm: ArmParams = ArmParams(), dt: float = 1e-3):

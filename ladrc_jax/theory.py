@@ -184,6 +184,13 @@ def true_input_gains(arm, theta2=OCTAGON_THETA2):
     return input_gains(arm, q)
 
 
+def input_gain_range(arm, samples: int = 721) -> list:
+    """[[min, max] joint 1, [min, max] joint 2] of b = diag(M^-1) over theta2 in [-pi, pi]
+    (rad/s^2 per N m, the arm's payload included)."""
+    b = np.asarray(true_input_gains(arm, np.linspace(-np.pi, np.pi, samples)))
+    return [[float(b[:, j].min()), float(b[:, j].max())] for j in range(2)]
+
+
 def stability_radius(gains: LADRCGains, arm, dt, eso="zoh", theta2=OCTAGON_THETA2,
                      plant="exact"):
     """Worst-case spectral radius of each joint's discrete linear loop, shape (2,).
@@ -297,7 +304,7 @@ def _sup_tail(fn_key, alpha, x_max, step):
         a = np.asarray(alpha, float)
         A = np.array([[-a[0], 1.0, 0.0], [-a[1], 0.0, 1.0], [-a[2], 0.0, 0.0]])
         if np.max(np.linalg.eigvals(A).real) >= 0:
-            raise ValueError(f"alpha={tuple(alpha)} is not allowed; the matrix A of (26) must"
+            raise InputError(f"alpha={tuple(alpha)} is not allowed; the matrix A of (26) must"
                              " be Hurwitz (a1, a2, a3 > 0 and a1 a2 > a3)")
         g = np.max(np.abs(_expm_grid(A, step, x.size)), axis=(-2, -1))
     else:  # the three entry shapes of e^{A_e t} for the double pole, x = wc t
@@ -397,7 +404,7 @@ def theorem1_bound(wo, delta, xi0=0.0, alpha=(3.0, 3.0, 1.0), scaling="corrected
     (..., 3): bounds in rad, rad/s, rad/s^2.
     """
     if scaling not in SCALINGS:
-        raise ValueError(f"scaling={scaling!r} is not allowed; choose one of {SCALINGS}")
+        raise InputError(f"scaling={scaling!r} is not allowed; choose one of {SCALINGS}")
     nu, mu = observer_constants(alpha)
     wo, delta = (jnp.asarray(x, jnp.result_type(float))[..., None] for x in (wo, delta))
     xi0 = jnp.asarray(xi0, wo.dtype)
