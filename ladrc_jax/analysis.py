@@ -19,6 +19,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from ladrc_jax.errors import InputTypeError
 from ladrc_jax.precision import float64 as _x64
 
 POINT_KEYS = ("joint", "theta2", "payload", "b", "stable", "gain_margin_up_db",
@@ -134,7 +135,7 @@ def analyze_with_figures(arm, gains, dt: float, eso: str = "zoh", payloads=None,
     from ladrc_jax.params import LADRCGains, PIDGains
 
     if not isinstance(gains, (LADRCGains, PIDGains)):
-        raise TypeError(f"gains must be LADRCGains or PIDGains, got {type(gains).__name__}")
+        raise InputTypeError(f"gains must be LADRCGains or PIDGains, got {type(gains).__name__}")
     t0 = time.perf_counter()
     with _x64():
         if reference is None:

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ladrc_jax.errors import InputError
+from ladrc_jax.errors import InputError, InputTypeError
 from ladrc_jax.precision import float64 as _x64
 
 CONTROL_HINT = 'pip install "ladrc-jax[control]"'
@@ -89,7 +89,7 @@ def ladrc_matrices(gains, joint: int, dt: float, eso: str = "zoh") -> dict:
     from ladrc_jax.params import LADRCGains, check_gains
 
     if not isinstance(gains, LADRCGains):
-        raise TypeError(f"gains must be LADRCGains, got {type(gains).__name__}")
+        raise InputTypeError(f"gains must be LADRCGains, got {type(gains).__name__}")
     if eso not in ESO_METHODS:
         raise InputError(f"eso={eso!r} is not allowed; choose one of {ESO_METHODS}")
     _check_joint(joint)
@@ -287,7 +287,7 @@ def difference_equations(gains, dt: float, eso: str = "zoh") -> dict:
     from ladrc_jax.params import LADRCGains
 
     if not isinstance(gains, LADRCGains):
-        raise TypeError("difference_equations: gains must be LADRCGains (the PID is already"
+        raise InputTypeError("difference_equations: gains must be LADRCGains (the PID is already"
                         f" a difference equation, ladrc_jax.controllers.pid), got"
                         f" {type(gains).__name__}")
     delayed = eso == "euler_delayed"

@@ -198,7 +198,7 @@ def simulated_log(
 
 
 def _closed_loop_log(pi, friction_vel, gains, ref, noise, tnoise, dt):
-    from ladrc_jax.rollout import PlantState, integrate
+    from ladrc_jax.loop import PlantState, integrate
 
     ctrl = make_controller(gains, dt)
 

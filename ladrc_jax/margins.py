@@ -61,7 +61,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ladrc_jax.errors import InputError
+from ladrc_jax.errors import InputError, InputTypeError
 from ladrc_jax.observer import ESO_METHODS, discrete_eso
 from ladrc_jax.params import LADRCGains, PIDGains
 
@@ -196,7 +196,7 @@ def controller_ss(gains, joint: int, dt, eso: str = "zoh") -> SISO:
     if isinstance(gains, PIDGains):
         kp, ki, kd, tf = (jnp.broadcast_to(jnp.asarray(x), (2,))[joint] for x in gains)
         return pid_ss(kp, ki, kd, tf, dt)
-    raise TypeError(f"gains must be LADRCGains or PIDGains, got {type(gains).__name__}")
+    raise InputTypeError(f"gains must be LADRCGains or PIDGains, got {type(gains).__name__}")
 
 
 def closed_loop_ss(ctrl: SISO, plant: SISO) -> SISO:

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import ladrc_jax as lj
-from ladrc_jax.errors import InputError
+from ladrc_jax.errors import InputError, InputTypeError
 
 CONTROLLERS = ("ladrc", "pid")
 FIELDS = {"ladrc": ("wc", "ratio", "b0"), "pid": ("kp", "ki", "kd")}
@@ -54,7 +54,7 @@ def controller_kind(gains) -> str:
         return "ladrc"
     if isinstance(gains, lj.PIDGains):
         return "pid"
-    raise TypeError(f"gains must be LADRCGains or PIDGains, got {type(gains).__name__}")
+    raise InputTypeError(f"gains must be LADRCGains or PIDGains, got {type(gains).__name__}")
 
 
 def natural(gains) -> np.ndarray:
@@ -291,7 +291,6 @@ class StabilityReport(NamedTuple):
 
 
 DEFAULT_RHO_MAX = 0.9995
-_PLANT_OF = {"rk4": "exact", "euler": "euler", "semi_implicit": "semi_implicit"}
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -339,9 +338,9 @@ def stability_limit(objective, rho_max: float | None = None) -> StabilityLimit:
         if key not in seen:
             seen.add(key)
             arms.append(a)
-    c = objective.config
+    opts = objective.options
     rho_max = DEFAULT_RHO_MAX if rho_max is None else float(rho_max)
-    return StabilityLimit(tuple(arms), float(c.dt), c.eso, _PLANT_OF[c.integrator], rho_max)
+    return StabilityLimit(tuple(arms), objective.dt, opts.eso, opts.plant, rho_max)
 
 
 def default_limit(objective, kind: str):

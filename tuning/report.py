@@ -126,30 +126,28 @@ def write_report(out: Path, report: dict) -> Path:
 PAPER_SCENARIOS = ("nominal", "payload", "corner_steps", "edge_steps")
 _MARGIN_KEYS = ("phase_margin_deg", "ms", "gain_margin_up_db", "gain_margin_down_db",
                 "delay_margin_s", "noise_to_torque")
-_DESIGN_CACHE: dict = {}
 
 
 def _envelope_fn(arm, dt, eso, plant):
-    """jit(gains -> envelope_margins) on the analysis envelope, kept per setting."""
+    """(envelope, jit(gains -> envelope_margins)) on the analysis envelope, kept per setting."""
     import jax
 
     from ladrc_jax import margins as mg
+    from tuning.cache import memoised
 
-    key = (tuple(np.ravel(np.concatenate([np.ravel(np.asarray(x, float)) for x in arm]))),
-           float(dt), eso, plant)
-    if key not in _DESIGN_CACHE:
+    def build():
         env = mg.envelope(arm)
-        _DESIGN_CACHE.clear()
-        _DESIGN_CACHE[key] = (env, jax.jit(lambda g: mg.envelope_margins(g, env, dt, eso,
-                                                                          plant)))
-    return _DESIGN_CACHE[key]
+        return env, jax.jit(lambda g: mg.envelope_margins(g, env, dt, eso, plant))
+
+    arm = type(arm)(*(np.asarray(x, float) for x in arm))
+    return memoised("design envelope", (arm, float(dt), eso, plant), build)
 
 
-def design_summary(arm, gains, *, dt: float = 1e-3, eso: str = "zoh",
-                   integrator: str = "rk4") -> dict:
+def design_summary(arm, gains, *, dt: float = 1e-3, options=None) -> dict:
     """Worst loop margins per joint over the analysis envelope (theta2 along the default
     octagon x payload 0 / 0.75 / 1.5 kg, ``ladrc_jax.margins``), tracking in the paper's four
-    scenarios (default plan, no noise: as ``ladrc-jax demo``) in mm, and wo/wc.
+    scenarios (default plan, no noise: as ``ladrc-jax demo``) in mm, and wo/wc, at control
+    period ``dt`` (s) under ``options`` (``ladrc_jax.LoopOptions``, default RK4 and ZOH).
 
     Returns
     -------
@@ -160,9 +158,9 @@ def design_summary(arm, gains, *, dt: float = 1e-3, eso: str = "zoh",
     from ladrc_jax import margins as mg
     from ladrc_jax.theory import input_gain_range
 
-    plant = {"rk4": "exact", "euler": "euler", "semi_implicit": "semi_implicit"}[integrator]
+    options = lj.LoopOptions() if options is None else options
     g = lj.as_arrays(type(gains)(*(np.asarray(f, float) for f in gains)))
-    env, fn = _envelope_fn(arm, dt, eso, plant)
+    env, fn = _envelope_fn(arm, dt, options.eso, options.plant)
     worst = mg.worst_case(fn(g))
     margins = {}
     for j in range(2):
@@ -178,8 +176,7 @@ def design_summary(arm, gains, *, dt: float = 1e-3, eso: str = "zoh",
     ref = lj.octagon_reference(arm, dt=dt)
     paper = {}
     for name in PAPER_SCENARIOS:
-        m = lj.tracking_metrics(lj.simulate(arm, g, ref, lj.scenario(name), dt=dt,
-                                            integrator=integrator, eso=eso))
+        m = lj.tracking_metrics(lj.simulate(arm, g, ref, lj.scenario(name), options=options))
         div = bool(m["diverged"])
         paper[name] = {"rms_mm": None if div else 1e3 * m["rms_error_m"],
                        "max_mm": None if div else 1e3 * m["max_error_m"],
