@@ -126,7 +126,36 @@ def _drop(a: float, b: float):
     return None if not (np.isfinite(a) and np.isfinite(b) and a > 0) else 1.0 - b / a
 
 
+def _preflight(args, out: Path, ckpt: Path) -> None:
+    """Refusals that need no computation, before any: repeated scenarios, a checkpoint that
+    cannot be resumed (schema, mode, iterations) or that a fresh run would replace, an
+    output directory that cannot be written."""
+    from ladrc_jax.cli import UsageError
+    from ladrc_jax.errors import InputError
+    from ladrc_jax.io import prepare_output_dir
+    from tuning.fit import check_fresh, check_resume
+    from tuning.objective import check_unique
+
+    try:
+        check_unique(args.scenarios)
+    except InputError as exc:
+        raise UsageError(f"argument --scenarios: {exc}") from None
+    if args.resume:
+        check_resume(ckpt, args.mode, args.iterations)
+    else:
+        check_fresh(ckpt, force=getattr(args, "force", False))
+    prepare_output_dir(out)
+
+
 def run(args) -> int:
+    """``tune``, with SIGTERM handled like Ctrl-C (the state is saved on both)."""
+    from tuning.checkpoint import interrupt_on
+
+    with interrupt_on():
+        return _run(args)
+
+
+def _run(args) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -148,8 +177,7 @@ def run(args) -> int:
     t0 = time.perf_counter()
     out = Path(args.out)
     ckpt = out / CHECKPOINT
-    if args.resume and not ckpt.exists():
-        raise UsageError(f"argument --resume: no checkpoint {str(ckpt)!r} to resume from")
+    _preflight(args, out, ckpt)
     if out.exists() and not out.is_dir():
         raise UsageError(f"argument --out: {str(out)!r} exists and is not a directory")
     arm = arm_from_args(args)
@@ -212,11 +240,12 @@ def run(args) -> int:
                    mode=args.mode, limit=limit, on_unstable="refuse", checkpoint=ckpt,
                    checkpoint_every=args.checkpoint_every, resume=args.resume,
                    callback=progress, meta=meta)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         bar.close()
-        print(f"ladrc-jax tune: interrupted; state saved in {ckpt}; continue with --resume",
-              file=sys.stderr)
-        return 130
+        saved = (f"state saved in {ckpt}; continue with --resume" if ckpt.exists()
+                 else "nothing saved (interrupted before the first checkpoint)")
+        print(f"ladrc-jax tune: interrupted; {saved}", file=sys.stderr)
+        return 128 + getattr(exc, "signum", 2)
     bar.update(hist.iterations - bar.n)
     bar.close()
     t_fit = float(hist.wall_time_s[-1])

@@ -162,6 +162,16 @@ def realistic(s: lj.Scenario, noise_std: float = DEFAULT_NOISE_STD,
     return lj.check_scenario(s._replace(**over))
 
 
+def check_unique(specs: Sequence) -> None:
+    """``InputError`` when a scenario spec is given more than once (the results are keyed by
+    spec, so a repeat would silently collapse)."""
+    texts = [s for s in specs if isinstance(s, str)]
+    repeated = sorted({s for s in texts if texts.count(s) > 1})
+    if repeated:
+        raise InputError(f"scenarios: {repeated} given more than once; each scenario may"
+                         " appear once")
+
+
 def build_scenarios(specs: Sequence, *, plan: lj.OctagonPlan = TUNING_PLAN, seed: int = 0,
                     noise_std: float = DEFAULT_NOISE_STD, u_max=DEFAULT_U_MAX):
     """Scenarios from specs (``NAME``, ``NAME@KG`` or ``Scenario`` objects).
@@ -175,6 +185,7 @@ def build_scenarios(specs: Sequence, *, plan: lj.OctagonPlan = TUNING_PLAN, seed
     """
     if len(specs) == 0:
         raise InputError("scenarios: an empty set is not allowed; give at least one")
+    check_unique(specs)
     names, out = [], []
     for i, spec in enumerate(specs):
         if isinstance(spec, lj.Scenario):
