@@ -233,7 +233,7 @@ def test_cli_parsers(command, opts):
         args = _parse(argv)
     err = buf.getvalue()
     if args is None:
-        assert len(err.strip().splitlines()) <= 2 and "error:" in err, err  # usage + 1 line
+        assert len(err.strip().splitlines()) == 1 and "error:" in err, err
         return
     for key, v in vars(args).items():  # what the parsers let through is finite
         for x in np.atleast_1d(np.asarray(v, dtype=object)).ravel():

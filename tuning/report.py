@@ -139,7 +139,7 @@ def _envelope_fn(arm, dt, eso, plant):
         env = mg.envelope(arm)
         return env, jax.jit(lambda g: mg.envelope_margins(g, env, dt, eso, plant))
 
-    arm = type(arm)(*(np.asarray(x, float) for x in arm))
+    arm = type(arm)(*(None if x is None else np.asarray(x, float) for x in arm))
     return memoised("design envelope", (arm, float(dt), eso, plant), build)
 
 
