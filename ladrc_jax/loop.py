@@ -79,7 +79,7 @@ class LoopOptions:
     integrator : "rk4" (default), "euler" (explicit, the paper's ode1) or "semi_implicit".
     substeps : int in [1, 1000], plant integration steps per control period.
     eso : "zoh" (default), "euler" or "euler_delayed" (``ladrc_jax.observer``).
-    diverge_threshold : joint error (rad) beyond which a run counts as diverged, > 0.
+    diverge_threshold : joint error (rad) beyond which a run counts as diverged, (0, 1000].
 
     Examples
     --------
@@ -103,7 +103,7 @@ class LoopOptions:
             raise InputError(
                 f"substeps={self.substeps!r} is out of range; allowed integers [1, 1000]"
             )
-        check_range("diverge_threshold", self.diverge_threshold, 0.0)
+        check_range("diverge_threshold", self.diverge_threshold, 0.0, 1e3)  # rad
         object.__setattr__(self, "diverge_threshold", float(self.diverge_threshold))
 
     @property

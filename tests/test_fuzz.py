@@ -162,7 +162,7 @@ def test_references(field, index, value, cut):
     try:
         out = _simulate(ref=ref)
     except Exception as exc:  # noqa: BLE001
-        return refused(exc, f"Reference.{field}", "Reference.t", "dt=")
+        return refused(exc, "Reference.", "dt=")  # a cut field: the others' shapes differ
     check_outcome(out)
 
 
