@@ -37,8 +37,11 @@ def main() -> None:
         e32 = rms_error(dt)
         with float64():
             e64 = rms_error(dt)
-        print(f"{dt:9.1e} {e32 * 1e3:13.5f} {e64 * 1e3:13.5f} {e32 / e64:7.3f}"
-              f" {time.perf_counter() - t0:6.1f}", flush=True)
+        print(
+            f"{dt:9.1e} {e32 * 1e3:13.5f} {e64 * 1e3:13.5f} {e32 / e64:7.3f}"
+            f" {time.perf_counter() - t0:6.1f}",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -34,8 +34,9 @@ def memory_limit_bytes() -> float:
     except ValueError:
         gb = math.nan
     if not (gb > 0 and math.isfinite(gb)):
-        raise InputError(f"LADRC_JAX_MEMORY_LIMIT_GB={text!r} is out of range; allowed a"
-                         " positive number of GB")
+        raise InputError(
+            f"LADRC_JAX_MEMORY_LIMIT_GB={text!r} is out of range; allowed a positive number of GB"
+        )
     return gb * 1e9
 
 
@@ -46,15 +47,18 @@ def steps_for(duration: float, dt: float) -> int:
     if not math.isfinite(n) or n + 1 > MAX_STEPS:
         raise InputError(
             f"dt={dt:g} s over a {duration:g} s path needs {n + 1:.4g} steps; allowed at most"
-            f" {MAX_STEPS:,} (dt >= {duration / (MAX_STEPS - 1):.3g} s, or a shorter path)")
+            f" {MAX_STEPS:,} (dt >= {duration / (MAX_STEPS - 1):.3g} s, or a shorter path)"
+        )
     return int(round(n)) + 1
 
 
 def check_points(n_points: float, what: str = "sweep") -> int:
     """``n_points`` as an int; ``InputError`` above ``MAX_POINTS`` or the memory limit."""
     if not n_points <= MAX_POINTS:
-        raise InputError(f"{what}: {n_points:.4g} points are not allowed; allowed at most"
-                         f" {MAX_POINTS:,} (use fewer or coarser axes)")
+        raise InputError(
+            f"{what}: {n_points:.4g} points are not allowed; allowed at most"
+            f" {MAX_POINTS:,} (use fewer or coarser axes)"
+        )
     check_memory(n_points * SWEEP_BYTES_PER_POINT, f"{what} of {int(n_points):,} points")
     return int(n_points)
 
@@ -63,11 +67,14 @@ def check_memory(nbytes: float, what: str) -> None:
     """``InputError`` when an estimated ``nbytes`` exceed ``memory_limit_bytes()``."""
     limit = memory_limit_bytes()
     if nbytes > limit:
-        raise InputError(f"{what} would need about {nbytes / 1e9:.3g} GB; allowed"
-                         f" {limit / 1e9:.3g} GB (LADRC_JAX_MEMORY_LIMIT_GB)")
+        raise InputError(
+            f"{what} would need about {nbytes / 1e9:.3g} GB; allowed"
+            f" {limit / 1e9:.3g} GB (LADRC_JAX_MEMORY_LIMIT_GB)"
+        )
 
 
 def check_rollout_memory(n_steps: int, itemsize: int) -> None:
     """Memory of one stored ``simulate`` trajectory of ``n_steps`` (``check_memory``)."""
-    check_memory(n_steps * SIMULATE_VALUES_PER_STEP * itemsize,
-                 f"a stored rollout of {n_steps:,} steps")
+    check_memory(
+        n_steps * SIMULATE_VALUES_PER_STEP * itemsize, f"a stored rollout of {n_steps:,} steps"
+    )

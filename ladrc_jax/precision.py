@@ -39,4 +39,5 @@ def check_roundoff(dt: float, dtype=None) -> None:
         raise InputError(
             f"dt={float(dt):g} s is not allowed in float32; allowed dt >= {FLOAT32_MIN_DT:g} s"
             " (below it float32 round-off dominates the tracking error); compute in float64"
-            " (JAX_ENABLE_X64=1, or --float64 where a command has it)")
+            " (JAX_ENABLE_X64=1, or --float64 where a command has it)"
+        )

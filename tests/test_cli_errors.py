@@ -18,8 +18,7 @@ def _unwritable(tmp_path, kind):
 
 @pytest.mark.parametrize("command", ["demo", "analyze"])
 @pytest.mark.parametrize("kind", ["file", "proc"])
-def test_an_unusable_out_dir_exits_2_before_any_work(tmp_path, capsys, monkeypatch, command,
-                                                    kind):
+def test_an_unusable_out_dir_exits_2_before_any_work(tmp_path, capsys, monkeypatch, command, kind):
     def no_work(*a, **k):
         raise AssertionError("computed before checking --out")
 

@@ -20,8 +20,18 @@ from tuning.fit import fit
 from tuning.objective import CustomObjective
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["--approach-time", "0.3", "--segment-time", "0.1", "--scenarios", "nominal@0.5",
-        "--integrator", "euler", "--mode", "forward"]
+TINY = [
+    "--approach-time",
+    "0.3",
+    "--segment-time",
+    "0.1",
+    "--scenarios",
+    "nominal@0.5",
+    "--integrator",
+    "euler",
+    "--mode",
+    "forward",
+]
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +39,7 @@ def checkpoint(tmp_path_factory):
     """The arrays and metadata of a real checkpoint (a quick run of the same loop)."""
     ck = tmp_path_factory.mktemp("ck") / "checkpoint.npz"
     obj = CustomObjective(lambda g, w: jnp.sum(jnp.log(g.wc) ** 2))
-    fit(obj, lj.paper_gains()[0], steps=3, mode="forward", rollouts_per_grad=1.0,
-        checkpoint=ck)
+    fit(obj, lj.paper_gains()[0], steps=3, mode="forward", rollouts_per_grad=1.0, checkpoint=ck)
     with np.load(ck) as z:
         arrays = {k: z[k] for k in z.files}
     return arrays, json.loads(str(arrays.pop("__meta__")))
@@ -56,7 +65,8 @@ DAMAGE = {
 
 @pytest.mark.parametrize("kind", sorted(DAMAGE))
 def test_damaged_checkpoint_exits_2_with_the_message_and_nothing_is_overwritten(
-        tmp_path, capsys, checkpoint, kind):
+    tmp_path, capsys, checkpoint, kind
+):
     ck = tmp_path / "out" / "checkpoint.npz"
     _write(ck, *checkpoint)
     DAMAGE[kind](ck, *checkpoint)
@@ -76,8 +86,10 @@ def test_runs_that_cannot_continue_are_refused_before_any_work(tmp_path, capsys,
     before = ck.read_bytes()
     assert main(["tune", *TINY, "--mode", "reverse", "--resume", "--out", str(ck.parent)]) == 2
     assert main(["tune", *TINY, "--out", str(ck.parent)]) == 2  # would replace it
-    assert main(["tune", *TINY, "--scenarios", "nominal", "nominal", "--out",
-                 str(tmp_path / "dup")]) == 2
+    assert (
+        main(["tune", *TINY, "--scenarios", "nominal", "nominal", "--out", str(tmp_path / "dup")])
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 3
     assert "mode='reverse' is not allowed on resume" in err[0]
@@ -97,10 +109,29 @@ def test_sigterm_is_handled_like_ctrl_c():
 def _tune(out, *extra):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("JAX_ENABLE_X64", None)
-    return subprocess.Popen([sys.executable, "-m", "ladrc_jax.cli", "tune", *TINY,
-                             "--iterations", "6", "--checkpoint-every", "1", "--baseline",
-                             "none", "--no-constraints", "--out", str(out), *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "ladrc_jax.cli",
+            "tune",
+            *TINY,
+            "--iterations",
+            "6",
+            "--checkpoint-every",
+            "1",
+            "--baseline",
+            "none",
+            "--no-constraints",
+            "--out",
+            str(out),
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
 
 
 def _wait_for(path: Path, proc, timeout=300.0):
@@ -140,6 +171,5 @@ def test_tune_signals_sigkill_sigterm_then_resume_equals_the_uninterrupted_run(t
     a, b = (json.loads((d / "report.json").read_text()) for d in (out, whole))
     assert a["iterations"] == b["iterations"] == 6
     for key in ("wc", "wo", "b0"):
-        np.testing.assert_allclose(a["final"]["gains"][key], b["final"]["gains"][key],
-                                   rtol=1e-6)
+        np.testing.assert_allclose(a["final"]["gains"][key], b["final"]["gains"][key], rtol=1e-6)
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]

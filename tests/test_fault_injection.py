@@ -35,7 +35,9 @@ def valley(g, w):
 objective = CustomObjective(valley)
 """
 KW = dict(steps=STEPS, mode="forward", rollouts_per_grad=2.0, freeze=("wo",))
-CHILD = OBJECTIVE + f"""
+CHILD = (
+    OBJECTIVE
+    + f"""
 import sys, time
 import numpy as np
 import ladrc_jax as lj
@@ -48,12 +50,17 @@ def tick(i, info):
 h = fit(objective, lj.paper_gains()[0], checkpoint=sys.argv[1], checkpoint_every=1,
         resume=sys.argv[2] == "1", callback=tick, **{KW!r})
 """
+)
 
 
 def _child(ck: Path, resume: bool) -> subprocess.Popen:
     env = {**os.environ, "JAX_ENABLE_X64": "1", "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
-    return subprocess.Popen([sys.executable, "-c", CHILD, str(ck), "1" if resume else "0"],
-                            stdout=subprocess.PIPE, text=True, env=env)
+    return subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(ck), "1" if resume else "0"],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
 
 
 def _kill_and_resume(tmp_path, kills: int, seed: int):

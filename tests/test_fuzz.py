@@ -20,8 +20,13 @@ from hypothesis import strategies as st  # noqa: E402
 import ladrc_jax as lj  # noqa: E402
 from ladrc_jax.io import json_safe  # noqa: E402
 
-FUZZ = settings(derandomize=True, deadline=None, database=None, max_examples=60,
-                suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(
+    derandomize=True,
+    deadline=None,
+    database=None,
+    max_examples=60,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 PLAN = lj.OctagonPlan(approach_time=0.2, segment_time=0.1, hold_time=0.0)
 DT = 0.01
 REF = lj.octagon_reference(lj.ArmParams(), dt=DT, plan=PLAN)
@@ -36,10 +41,13 @@ def values(element=number, usual=(2,)):
     """An array of the ``usual`` shape (often), of another shape, or junk."""
     shapes = st.sampled_from([usual] * 4 + [(), (2,), (1,), (3,), (2, 2), (0,)])
     return st.one_of(
-        shapes.flatmap(lambda s: st.lists(element, min_size=int(np.prod(s)),
-                                          max_size=int(np.prod(s))).map(
-            lambda v, s=s: np.asarray(v, float).reshape(s))),
-        st.sampled_from(["abc", None, [1.0, "x"], {"a": 1}]))
+        shapes.flatmap(
+            lambda s: st.lists(element, min_size=int(np.prod(s)), max_size=int(np.prod(s))).map(
+                lambda v, s=s: np.asarray(v, float).reshape(s)
+            )
+        ),
+        st.sampled_from(["abc", None, [1.0, "x"], {"a": 1}]),
+    )
 
 
 def refused(exc: Exception, *names: str) -> None:
@@ -51,8 +59,9 @@ def refused(exc: Exception, *names: str) -> None:
 
 def check_outcome(out: lj.Trajectory) -> None:
     m = lj.tracking_metrics(out)
-    assert not any(isinstance(v, float) and math.isnan(v) for k, v in m.items()
-                   if k != "diverged_time_s"), m
+    assert not any(
+        isinstance(v, float) and math.isnan(v) for k, v in m.items() if k != "diverged_time_s"
+    ), m
     errors = [v for k, v in m.items() if k.endswith(("_m", "_rad", "_Nm", "_m_s"))]
     if m["diverged"]:
         assert all(json_safe(v) is None for v in errors) and m["diverged_time_s"] is not None
@@ -95,17 +104,22 @@ def test_gains(kind, data):
     check_outcome(out)
 
 
-SCENARIO_FIELDS = [f for f in lj.Scenario._fields if f not in ("dist_t", "dist_len",
-                                                                  "dist_amp")]
+SCENARIO_FIELDS = [f for f in lj.Scenario._fields if f not in ("dist_t", "dist_len", "dist_amp")]
 
 
 @FUZZ
-@given(name=st.sampled_from(lj.SCENARIOS), field=st.sampled_from(SCENARIO_FIELDS + ["pulse"]),
-       data=st.data())
+@given(
+    name=st.sampled_from(lj.SCENARIOS),
+    field=st.sampled_from(SCENARIO_FIELDS + ["pulse"]),
+    data=st.data(),
+)
 def test_scenarios(name, field, data):
     if field == "pulse":  # one pulse, any values: the table keeps K = 1
-        over = {"dist_t": [data.draw(number)], "dist_len": [data.draw(number)],
-                "dist_amp": [[data.draw(number), data.draw(number)]]}
+        over = {
+            "dist_t": [data.draw(number)],
+            "dist_len": [data.draw(number)],
+            "dist_amp": [[data.draw(number), data.draw(number)]],
+        }
     else:
         usual = dict(lj.scenarios.FIELD_SHAPES)[field]
         over = {field: data.draw(values(positive, usual))}
@@ -114,8 +128,9 @@ def test_scenarios(name, field, data):
     except Exception as exc:  # noqa: BLE001
         return refused(exc, *(f"Scenario.{f}" for f in over))
     if name in ("corner_steps", "edge_steps") and "dist_t" not in over:
-        scen = scen._replace(dist_t=scen.dist_t[:1], dist_len=scen.dist_len[:1],
-                             dist_amp=scen.dist_amp[:1])
+        scen = scen._replace(
+            dist_t=scen.dist_t[:1], dist_len=scen.dist_len[:1], dist_amp=scen.dist_amp[:1]
+        )
     if np.shape(scen.dist_t) == (0,):
         scen = scen._replace(dist_t=np.zeros(1), dist_len=np.zeros(1), dist_amp=np.zeros((1, 2)))
     check_outcome(_simulate(scen=scen))
@@ -124,8 +139,12 @@ def test_scenarios(name, field, data):
 @FUZZ
 @given(field=st.sampled_from(lj.OctagonPlan._fields), data=st.data())
 def test_plans(field, data):
-    value = data.draw(values(st.one_of(st.sampled_from(SPECIAL), st.floats(-0.5, 0.5)),
-                             (2,) if field == "center" else ()))
+    value = data.draw(
+        values(
+            st.one_of(st.sampled_from(SPECIAL), st.floats(-0.5, 0.5)),
+            (2,) if field == "center" else (),
+        )
+    )
     plan = PLAN._replace(**{field: value})
     try:
         ref = lj.octagon_reference(lj.ArmParams(), dt=DT, plan=plan)
@@ -135,9 +154,18 @@ def test_plans(field, data):
 
 
 @FUZZ
-@given(kw=st.fixed_dictionaries({}, optional={
-    "alpha": number, "delta": number, "c2": number, "margin": number,
-    "dt": st.one_of(st.sampled_from(SPECIAL + [0.05, 0.02]), st.floats(1e-3, 0.06))}))
+@given(
+    kw=st.fixed_dictionaries(
+        {},
+        optional={
+            "alpha": number,
+            "delta": number,
+            "c2": number,
+            "margin": number,
+            "dt": st.one_of(st.sampled_from(SPECIAL + [0.05, 0.02]), st.floats(1e-3, 0.06)),
+        },
+    )
+)
 def test_planner_arguments(kw):
     try:
         ref = lj.octagon_reference(lj.ArmParams(), plan=PLAN, **kw)
@@ -147,9 +175,12 @@ def test_planner_arguments(kw):
 
 
 @FUZZ
-@given(field=st.sampled_from(lj.Reference._fields), index=st.integers(0, 10),
-       value=st.sampled_from([math.nan, math.inf, -math.inf]),
-       cut=st.sampled_from([None, 0, 1, 5]))
+@given(
+    field=st.sampled_from(lj.Reference._fields),
+    index=st.integers(0, 10),
+    value=st.sampled_from([math.nan, math.inf, -math.inf]),
+    cut=st.sampled_from([None, 0, 1, 5]),
+)
 def test_references(field, index, value, cut):
     a = np.array(getattr(REF, field))
     if cut is not None:
@@ -167,11 +198,17 @@ def test_references(field, index, value, cut):
 
 
 @settings(FUZZ, max_examples=25)
-@given(kw=st.fixed_dictionaries({}, optional={
-    "integrator": st.sampled_from(["rk4", "euler", "semi_implicit", "rk45", ""]),
-    "eso": st.sampled_from(["zoh", "euler", "euler_delayed", "exact"]),
-    "substeps": st.one_of(st.integers(-2, 3), st.sampled_from([1.5, "2", None])),
-    "diverge_threshold": st.sampled_from(SPECIAL + [0.05, 3.0])}))  # static: one compile each
+@given(
+    kw=st.fixed_dictionaries(
+        {},
+        optional={
+            "integrator": st.sampled_from(["rk4", "euler", "semi_implicit", "rk45", ""]),
+            "eso": st.sampled_from(["zoh", "euler", "euler_delayed", "exact"]),
+            "substeps": st.one_of(st.integers(-2, 3), st.sampled_from([1.5, "2", None])),
+            "diverge_threshold": st.sampled_from(SPECIAL + [0.05, 3.0]),
+        },
+    )
+)  # static: one compile each
 def test_simulate_options(kw):
     try:
         out = _simulate(**kw)
@@ -181,18 +218,23 @@ def test_simulate_options(kw):
 
 
 AXIS_TEXT = st.one_of(
-    st.builds(lambda n, a, b, k, sp: f"{n}={sp}{a}:{b}:{k}",
-              st.sampled_from(["wc", "wo", "b0", "wc1", "payload", "noise", "u_max", "dt",
-                               "wo_wc", "bogus"]),
-              st.sampled_from(["1", "0", "-1", "1e-300", "nan", "inf", "200", "x", ""]),
-              st.sampled_from(["1", "200", "1e300", "inf", "nan", "0.01"]),
-              st.sampled_from(["1", "2", "0", "-3", "1.5", "100000000", "x"]),
-              st.sampled_from(["", "lin:", "log:", "cubic:"])),
-    st.builds(lambda n, vs: f"{n}={','.join(vs)}",
-              st.sampled_from(["wc", "dt", "u_max", "payload"]),
-              st.lists(st.sampled_from(["1", "0.001", "-1", "nan", "inf", "", "a"]),
-                       max_size=4)),
-    st.text(max_size=20))
+    st.builds(
+        lambda n, a, b, k, sp: f"{n}={sp}{a}:{b}:{k}",
+        st.sampled_from(
+            ["wc", "wo", "b0", "wc1", "payload", "noise", "u_max", "dt", "wo_wc", "bogus"]
+        ),
+        st.sampled_from(["1", "0", "-1", "1e-300", "nan", "inf", "200", "x", ""]),
+        st.sampled_from(["1", "200", "1e300", "inf", "nan", "0.01"]),
+        st.sampled_from(["1", "2", "0", "-3", "1.5", "100000000", "x"]),
+        st.sampled_from(["", "lin:", "log:", "cubic:"]),
+    ),
+    st.builds(
+        lambda n, vs: f"{n}={','.join(vs)}",
+        st.sampled_from(["wc", "dt", "u_max", "payload"]),
+        st.lists(st.sampled_from(["1", "0.001", "-1", "nan", "inf", "", "a"]), max_size=4),
+    ),
+    st.text(max_size=20),
+)
 
 
 @FUZZ
@@ -222,11 +264,35 @@ ARG = st.sampled_from(["1", "0", "-1", "1e-300", "nan", "inf", "abc", "0.05", "1
 
 
 @FUZZ
-@given(command=st.sampled_from(["simulate", "demo", "analyze", "sweep", "tune"]),
-       opts=st.lists(st.tuples(st.sampled_from(
-           ["--dt", "--wc", "--wo", "--b0", "--kp", "--payload", "--armature", "--seed",
-            "--iterations", "--lr", "--segment-time", "--steady-start", "--chunk", "--theta2",
-            "--scenario", "--grid"]), st.lists(ARG, min_size=0, max_size=3)), max_size=4))
+@given(
+    command=st.sampled_from(["simulate", "demo", "analyze", "sweep", "tune"]),
+    opts=st.lists(
+        st.tuples(
+            st.sampled_from(
+                [
+                    "--dt",
+                    "--wc",
+                    "--wo",
+                    "--b0",
+                    "--kp",
+                    "--payload",
+                    "--armature",
+                    "--seed",
+                    "--iterations",
+                    "--lr",
+                    "--segment-time",
+                    "--steady-start",
+                    "--chunk",
+                    "--theta2",
+                    "--scenario",
+                    "--grid",
+                ]
+            ),
+            st.lists(ARG, min_size=0, max_size=3),
+        ),
+        max_size=4,
+    ),
+)
 def test_cli_parsers(command, opts):
     argv = [command] + [x for o, vs in opts for x in (o, *vs)]
     with contextlib.redirect_stderr(io.StringIO()) as buf:

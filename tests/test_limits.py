@@ -58,6 +58,9 @@ def test_sweeps_refuse_huge_grids_and_an_empty_steady_window_before_any_work():
         parse_axis("wc=1:200:100000000")  # refused before 800 MB of values exist
     with pytest.raises(lj.InputError, match=r"grid: 1e\+08 points are not allowed"):
         sweep(["wc=1:200:10000", "wo=50:1500:10000"])
-    with pytest.raises(lj.InputError, match=r"steady_start=100 s is out of range; allowed"
-                                            r" \[0, 0\.9\)"):
+    with pytest.raises(
+        lj.InputError,
+        match=r"steady_start=100 s is out of range; allowed"
+        r" \[0, 0\.9\)",
+    ):
         sweep(["wc=30,35"], plan=SHORT, steady_start=100.0, jacobian_samples=0)
