@@ -202,3 +202,31 @@ def test_arm_friction_and_offset_act_like_the_scenarios(short_ref):
     by_off = lj.simulate(ARM._replace(tau_offset=off), lad, short_ref)
     np.testing.assert_allclose(by_off.q, by_dist.q, rtol=0, atol=1e-13)
     assert np.abs(np.asarray(by_off.q - lj.simulate(ARM, lad, short_ref).q)).max() > 1e-6
+
+
+def test_bad_references_and_thresholds_are_refused_naming_them():
+    lad, _ = lj.paper_gains("simulation")
+    ref = lj.octagon_reference(ARM, dt=0.01, plan=SHORT_PLAN)
+    with pytest.raises(lj.InputError, match=r"Reference\.x=\[nan\]"):
+        lj.simulate(ARM, lad, ref._replace(x=ref.x.at[4, 1].set(np.nan)), dt=0.01)
+    for bad in (-1.0, np.nan, np.inf, 1e300):
+        with pytest.raises(lj.InputError, match="diverge_threshold="):
+            lj.simulate(ARM, lad, ref, dt=0.01, diverge_threshold=bad)
+
+
+def test_after_divergence_arrays_stay_finite_and_a_nan_gain_has_zero_gradient():
+    lad, _ = lj.paper_gains("simulation")
+    ref = lj.octagon_reference(ARM, dt=1e-3, plan=SHORT_PLAN)
+    out = lj.simulate(ARM, lad._replace(b0=jnp.array([0.5, 0.5])), ref)  # unstable loop
+    assert bool(out.diverged)
+    for name in ("q", "qd", "y", "u", "x", "eso", "f_true"):
+        assert np.all(np.isfinite(np.asarray(getattr(out, name)))), name
+
+    def loss(wc):
+        return lj.rollout_loss(ARM, lad._replace(wc=wc), ref)
+
+    for grad in (jax.grad(loss), jax.jacfwd(loss)):
+        np.testing.assert_array_equal(np.asarray(grad(jnp.array([np.nan, 30.0]))), 0.0)
+    assert np.isinf(float(jax.jit(loss)(jnp.array([np.nan, 30.0]))))  # traced: unchecked
+    with pytest.raises(lj.InputError, match=r"LADRCGains\.wc=\[nan\]"):  # concrete: refused
+        loss(jnp.array([np.nan, 30.0]))
