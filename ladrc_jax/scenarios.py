@@ -78,7 +78,9 @@ def _base(**kw) -> dict:
 
 
 def _key(value) -> jax.Array:
-    """A raw uint32 PRNG key; ``InputError`` for anything else."""
+    """A raw uint32 PRNG key; ``InputError`` for anything else (tracers pass unchecked)."""
+    if not is_concrete(value):
+        return jnp.asarray(value, jnp.uint32)
     try:
         arr = np.asarray(value)
         ok = np.issubdtype(arr.dtype, np.integer) and not np.any(arr < 0)
