@@ -15,6 +15,7 @@ from ladrc_jax.dynamics import (
                                 potential_energy,
                                 total_energy,
 )
+from ladrc_jax.errors import InputError, InputTypeError
 from ladrc_jax.kinematics import (
                                 forward_kinematics,
                                 inverse_kinematics,
@@ -37,6 +38,7 @@ from ladrc_jax.planner import (
                                 ESCAPES,
                                 OctagonPlan,
                                 Reference,
+                                check_reference,
                                 clik_reference,
                                 octagon_reference,
                                 quintic_coefficients,

@@ -67,7 +67,7 @@ def arm_from_args(args):
     if getattr(args, "arm", None) is not None:
         try:
             arm = lj.load_arm(args.arm)
-        except ValueError as exc:
+        except lj.InputError as exc:
             raise _usage("--arm", exc) from None
     if getattr(args, "armature", None) is not None:
         arm = arm._replace(armature=tuple(args.armature))
@@ -83,7 +83,7 @@ def reference_from_args(args, arm, dt: float, default: Callable | None = None):
         return default() if default is not None else lj.octagon_reference(arm, dt=dt)
     try:
         return lj.load_plan(args.plan, arm, dt)
-    except ValueError as exc:
+    except lj.InputError as exc:
         raise _usage("--plan", exc) from None
 
 

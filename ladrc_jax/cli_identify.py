@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from ladrc_jax.cli import positive_float
+from ladrc_jax.errors import InputError
 
 
 def register(sub) -> None:
@@ -87,7 +88,7 @@ def run_excite(args) -> int:
     from ladrc_jax.files import save_plan
 
     if args.cycles < 1:
-        raise ValueError(f"--cycles={args.cycles} is out of range; allowed integers >= 1")
+        raise InputError(f"--cycles={args.cycles} is out of range; allowed integers >= 1")
     limits = ex.Limits(
         tuple(args.q_min), tuple(args.q_max), tuple(args.qd_max), tuple(args.qdd_max)
     )

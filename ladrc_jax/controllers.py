@@ -19,6 +19,7 @@ from typing import Any, Callable, NamedTuple, Protocol
 
 import jax.numpy as jnp
 
+from ladrc_jax.errors import InputTypeError
 from ladrc_jax.observer import discrete_eso, eso_update
 from ladrc_jax.params import LADRCGains, PIDGains
 
@@ -145,6 +146,6 @@ def make_controller(gains, dt: float, eso: str = "zoh") -> Controller:
         return pid(dt)
     if isinstance(gains, ReplayTorques):
         return replay()
-    raise TypeError(
+    raise InputTypeError(
         f"gains must be LADRCGains, PIDGains or ReplayTorques, got {type(gains).__name__}"
     )

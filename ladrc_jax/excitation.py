@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladrc_jax.errors import InputError
 from ladrc_jax.kinematics import forward_kinematics, jacobian, jacobian_dot
 from ladrc_jax.params import ArmParams, check_range
 from ladrc_jax.planner import Reference
@@ -75,17 +76,17 @@ def check_plan(plan: FourierPlan) -> FourierPlan:
     """Validate a ``FourierPlan``; raises ``ValueError`` naming the field."""
     check_range("FourierPlan.period", plan.period, 0.0)
     if not (isinstance(plan.cycles, (int, np.integer)) and plan.cycles >= 1):
-        raise ValueError(f"FourierPlan.cycles={plan.cycles!r} is out of range; allowed int >= 1")
+        raise InputError(f"FourierPlan.cycles={plan.cycles!r} is out of range; allowed int >= 1")
     a, b = np.asarray(plan.a, float), np.asarray(plan.b, float)
     if a.ndim != 2 or a.shape[0] != 2 or a.shape != b.shape:
-        raise ValueError(
+        raise InputError(
             f"FourierPlan.a, b: shapes {a.shape}, {b.shape} are not allowed; expected equal (2, L)"
         )
     if np.shape(plan.q0) != (2,):
-        raise ValueError(f"FourierPlan.q0: shape {np.shape(plan.q0)} is not allowed; expected (2,)")
+        raise InputError(f"FourierPlan.q0: shape {np.shape(plan.q0)} is not allowed; expected (2,)")
     for name, v in (("q0", plan.q0), ("a", a), ("b", b)):
         if not np.all(np.isfinite(v)):
-            raise ValueError(f"FourierPlan.{name}={np.asarray(v).tolist()} must be finite")
+            raise InputError(f"FourierPlan.{name}={np.asarray(v).tolist()} must be finite")
     return plan
 
 
@@ -176,10 +177,10 @@ def optimize_excitation(
 
     check_range("period", period, 0.0)
     if not (isinstance(harmonics, int) and 2 <= harmonics <= 20):
-        raise ValueError(f"harmonics={harmonics!r} is out of range; allowed integers [2, 20]")
+        raise InputError(f"harmonics={harmonics!r} is out of range; allowed integers [2, 20]")
     lo, hi, vmax, amax = (np.asarray(v, float) for v in limits)
     if np.any(hi <= lo):
-        raise ValueError(f"limits: q_max={hi.tolist()} must exceed q_min={lo.tolist()} (rad)")
+        raise InputError(f"limits: q_max={hi.tolist()} must exceed q_min={lo.tolist()} (rad)")
     check_range("limits.qd_max", vmax, 0.0)
     check_range("limits.qdd_max", amax, 0.0)
     L = harmonics
@@ -277,7 +278,7 @@ def build_fourier(t, arm: ArmParams, dt: float, path) -> Reference:
     a = t.numbers("a", "rad/s", (2, -1))
     b = t.numbers("b", "rad/s", (2, -1))
     if a.shape != b.shape or a.shape[1] < 2:
-        raise ValueError(
+        raise InputError(
             f"a, b: shapes {a.shape}, {b.shape} are not allowed; expected equal (2, L) with L >= 2"
         )
     a, b = (np.asarray(v) for v in rest_start(jnp.asarray(a), jnp.asarray(b)))

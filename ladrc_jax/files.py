@@ -2,7 +2,7 @@
 
 Every file holds ``schema = 1`` and a ``kind`` ("arm", "gains", "scenario", "plan") and one
 table of that kind's keys, SI units throughout. Reading validates every key before anything
-is built and raises ``FileFormatError`` (a ``ValueError``) naming the file, the key, the
+is built and raises ``FileFormatError`` (an ``InputError``) naming the file, the key, the
 expected type and unit and the value found, e.g.
 ``arm.toml: [arm].m1 must be a positive number (kg), got 'abc'``. Writing is atomic
 (temporary file + rename, ``ladrc_jax.io.atomic_write``) and puts the unit of each key in a
@@ -27,6 +27,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from ladrc_jax.errors import InputError
 from ladrc_jax.io import atomic_write
 from ladrc_jax.params import (
     BASE_FIELDS,
@@ -42,7 +43,7 @@ SCHEMA = 1
 KINDS = ("arm", "gains", "scenario", "plan")
 
 
-class FileFormatError(ValueError):
+class FileFormatError(InputError):
     """A file that cannot be read as its kind; the message names the file and the key."""
 
 
@@ -415,7 +416,7 @@ def save_gains(path: str | os.PathLike, gains: LADRCGains | PIDGains, header: st
     for key, unit, _ in keys:
         v = np.asarray(getattr(gains, key), float)
         if v.ndim != 1:
-            raise ValueError(
+            raise InputError(
                 f"save_gains: {type(gains).__name__}.{key} has shape {v.shape};"
                 " allowed one design, shape (2,) ((3,) for alpha)"
             )

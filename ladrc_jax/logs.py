@@ -18,6 +18,7 @@ import numpy as np
 
 from ladrc_jax.controllers import make_controller
 from ladrc_jax.dynamics import accelerations
+from ladrc_jax.errors import InputError
 from ladrc_jax.io import atomic_write
 from ladrc_jax.params import check_gains
 from ladrc_jax.planner import Reference
@@ -30,7 +31,7 @@ MIN_SAMPLES = 200
 JITTER = 0.1  # allowed deviation of a sampling interval from the median, fraction of dt
 
 
-class LogError(ValueError):
+class LogError(InputError):
     """A log that cannot be identified from; the message names the problem."""
 
 

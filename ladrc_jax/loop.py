@@ -12,8 +12,8 @@ the torque applied after it. The period T is the reference's sampling (``referen
 
 A run *diverges* when the state stops being finite or a joint error |q - q_r| exceeds
 ``LoopOptions.diverge_threshold`` (rad). From that step on the state is frozen (arrays stay
-finite, no NaN enters a gradient), the record's torque is zero and ``StepRecord.diverged``
-is true.
+finite, no NaN enters a gradient), the record's torque, observer state and f_true are zero
+and ``StepRecord.diverged`` is true.
 
 A reducer is ``Reducer(init, update, finish)``, three pure functions of pytrees:
 ``init(carry0) -> acc``, ``update(acc, rec) -> (acc, out)`` (each step's ``out`` stacked
@@ -38,6 +38,7 @@ import numpy as np
 from ladrc_jax import scenarios as sc
 from ladrc_jax.controllers import make_controller
 from ladrc_jax.dynamics import accelerations, arm_coefficients
+from ladrc_jax.errors import InputError
 from ladrc_jax.kinematics import forward_kinematics
 from ladrc_jax.observer import ESO_METHODS
 from ladrc_jax.params import ArmParams, LADRCGains, check_range, is_concrete
@@ -78,7 +79,7 @@ class LoopOptions:
     integrator : "rk4" (default), "euler" (explicit, the paper's ode1) or "semi_implicit".
     substeps : int in [1, 1000], plant integration steps per control period.
     eso : "zoh" (default), "euler" or "euler_delayed" (``ladrc_jax.observer``).
-    diverge_threshold : joint error (rad) beyond which a run counts as diverged, > 0.
+    diverge_threshold : joint error (rad) beyond which a run counts as diverged, (0, 1000].
 
     Examples
     --------
@@ -93,16 +94,16 @@ class LoopOptions:
 
     def __post_init__(self):
         if self.integrator not in INTEGRATORS:
-            raise ValueError(
+            raise InputError(
                 f"integrator={self.integrator!r} is not allowed; choose one of {INTEGRATORS}"
             )
         if self.eso not in ESO_METHODS:
-            raise ValueError(f"eso={self.eso!r} is not allowed; choose one of {ESO_METHODS}")
+            raise InputError(f"eso={self.eso!r} is not allowed; choose one of {ESO_METHODS}")
         if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 1000):
-            raise ValueError(
+            raise InputError(
                 f"substeps={self.substeps!r} is out of range; allowed integers [1, 1000]"
             )
-        check_range("diverge_threshold", self.diverge_threshold, 0.0)
+        check_range("diverge_threshold", self.diverge_threshold, 0.0, 1e3)  # rad
         object.__setattr__(self, "diverge_threshold", float(self.diverge_threshold))
 
     @property
@@ -137,8 +138,9 @@ class StepRecord(NamedTuple):
     k : () step index.  t : () time (s).
     q, qd : (2,) plant angles (rad) and velocities (rad/s).  y : (2,) measured angles (rad).
     u : (2,) applied torque (N m); zero once the run has diverged.  d : (2,) disturbance.
-    eso : (2, 3) observer state the law used (zeros for PID).
-    f_true : (2,) exact total disturbance of eq. (18), qdd - b0 u (rad/s^2).
+    eso : (2, 3) observer state the law used (zeros for PID; zero once diverged).
+    f_true : (2,) exact total disturbance of eq. (18), qdd - b0 u (rad/s^2); zero once
+        diverged.
     x, x_r : (2,) end-effector position and its reference (m).
     q_r, qd_r : (2,) joint reference (rad, rad/s).
     diverged : () bool, the run has diverged at or before this step.
@@ -273,7 +275,7 @@ def reference_dt(ref: Reference, dt: float | None = None) -> float:
     t = ref.t
     if not is_concrete(t) or np.shape(t)[-1] < 2:
         if dt is None:
-            raise ValueError(
+            raise InputError(
                 "dt=None is not allowed when the reference is traced or has one sample; give dt (s)"
             )
         return float(dt)
@@ -281,7 +283,7 @@ def reference_dt(ref: Reference, dt: float | None = None) -> float:
     ref_dt = float(np.format_float_positional(t[1] - t[0], unique=True))
     check_range("reference dt", ref_dt, 0.0, 0.05)
     if dt is not None and not np.isclose(ref_dt, dt, rtol=1e-6):
-        raise ValueError(f"dt={dt} is not allowed; the reference is sampled every {ref_dt}")
+        raise InputError(f"dt={dt} is not allowed; the reference is sampled every {ref_dt}")
     return ref_dt if dt is None else float(dt)
 
 
@@ -290,7 +292,7 @@ def check_loop(options: LoopOptions, gains) -> None:
     the exact ZOH observer is derived for alpha = (3, 3, 1)."""
     if isinstance(gains, LADRCGains) and options.eso == "zoh" and is_concrete(gains.alpha):
         if not np.allclose(np.asarray(gains.alpha, float), (3.0, 3.0, 1.0)):
-            raise ValueError(
+            raise InputError(
                 f"LADRCGains.alpha={np.asarray(gains.alpha).tolist()} is not allowed"
                 " with eso='zoh'; allowed (3, 3, 1) (use eso='euler')"
             )
@@ -375,9 +377,9 @@ def _guarded(arm, loop_step, params, update, diverge_threshold: float):
         plant_next = jax.tree_util.tree_map(keep, loop.plant, plant_new)
         ctrl_next = jax.tree_util.tree_map(keep, loop.ctrl, ctrl_new)
         first = jnp.where(~loop.diverged & now, inp.k, loop.first)
-        rec = rec._replace(
-            u=jnp.where(now, 0.0, rec.u), x=forward_kinematics(arm, rec.q), diverged=now
-        )
+        zero = partial(jnp.where, now, 0.0)  # what the diverged step computed may be inf
+        rec = rec._replace(u=zero(rec.u), eso=zero(rec.eso), f_true=zero(rec.f_true),
+                           x=forward_kinematics(arm, rec.q), diverged=now)
         acc, out = update(acc, rec)
         return (LoopCarry(plant_next, ctrl_next, now, first), acc), out
 

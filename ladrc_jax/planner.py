@@ -29,8 +29,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladrc_jax.errors import InputError
 from ladrc_jax.kinematics import forward_kinematics, jacobian, jacobian_dot
-from ladrc_jax.params import ArmParams, check_arm, check_range
+from ladrc_jax.limits import steps_for
+from ladrc_jax.params import (
+    ArmParams,
+    check_arm,
+    check_finite,
+    check_range,
+    check_shape,
+    is_concrete,
+)
+from ladrc_jax.precision import float64
+
+DEFAULT_CLIK_ALPHA = 50.0  # CLIK error gain of eq. (15) (1/s)
 
 
 class Reference(NamedTuple):
@@ -103,7 +115,7 @@ def quintic_coefficients(t0, tf, p0, pf, v0=0.0, a0=0.0, vf=0.0, af=0.0) -> np.n
     (6,) coefficients, lowest power first (the paper's a(1)..a(6)).
     """
     if not tf > t0:
-        raise ValueError(f"quintic: tf={tf} is out of range; allowed tf > t0={t0}")
+        raise InputError(f"quintic: tf={tf} is out of range; allowed tf > t0={t0}")
 
     def rows(t):
         return [[t**k for k in range(6)],
@@ -316,11 +328,20 @@ def _reference(arm, P, V, A, q0, dt, alpha, delta, c2, n, kb, escape, ramp_time)
     return Reference(t, q, qd, qdd, P[0:2 * n:2], V[0:2 * n:2], A[0:2 * n:2])
 
 
+def clik_alpha(dt: float) -> float:
+    """Default CLIK gain (1/s): ``DEFAULT_CLIK_ALPHA``, capped at 0.5 / dt so that
+    alpha dt < 1 holds at every allowed control period."""
+    return min(DEFAULT_CLIK_ALPHA, 0.5 / float(dt))
+
+
 def clik_reference(arm: ArmParams, dt: float, P, V, A, *, q0=None, elbow: int | None = None,
-                   alpha: float = 50.0, delta: float = 0.05, c2: float = 1.0,
+                   alpha: float | None = None, delta: float = 0.05, c2: float = 1.0,
                    blend_time: float = 0.15, ramp_time: float = 0.0,
                    escape: str = "blend") -> Reference:
     """Joint reference of a sampled Cartesian path by CLIK (eq. 15), RK4 at the period.
+
+    The integration runs in float64 whatever JAX's default dtype (``ladrc_jax.precision``)
+    and the result is returned in the default dtype, so a float32 reference does not drift.
 
     Parameters
     ----------
@@ -330,7 +351,8 @@ def clik_reference(arm: ArmParams, dt: float, P, V, A, *, q0=None, elbow: int | 
         half steps t = j dt / 2 (``path_tables``); the reference has n samples.
     q0 : (2,) start joint angles (rad); default the inverse kinematics of P[0] on the
         ``elbow`` branch (default sign(c2)).
-    alpha : CLIK error gain (1/s), 0 < alpha dt < 1.
+    alpha : CLIK error gain (1/s), 0 < alpha dt < 1; default ``clik_alpha(dt)`` (50, or
+        0.5 / dt for dt > 0.01 s).
     delta : half-width (rad) of the singular band |theta2 - 2k pi| <= delta. A start in
         the band is singular (eq. 13) and escaped as ``escape`` says; after the escape the
         reference must not come back to the band (ValueError).
@@ -348,14 +370,28 @@ def clik_reference(arm: ArmParams, dt: float, P, V, A, *, q0=None, elbow: int | 
     Reference with n samples.
     """
     if escape not in ESCAPES:
-        raise ValueError(f"escape={escape!r} is not allowed; choose one of {ESCAPES}")
+        raise InputError(f"escape={escape!r} is not allowed; choose one of {ESCAPES}")
     check_range("dt", dt, 0.0, 0.05)
-    check_range("alpha", alpha, 0.0, 1.0 / dt)
+    alpha = clik_alpha(dt) if alpha is None else alpha
+    check_range("alpha", alpha, 0.0, 1.0 / dt)  # the CLIK gain, alpha dt <= 1
     check_range("delta", delta, 0.0, 0.5)
     check_range("blend_time", blend_time, 0.0, lo_open=False)
+    check_range("ramp_time", ramp_time, 0.0, lo_open=False)
+    c2 = float(check_finite("c2", check_shape("c2", c2, ())))
     if c2 == 0:
-        raise ValueError("c2=0 is out of range; allowed c2 != 0 (rad/s), it escapes theta2 = 0")
-    dtype = jnp.result_type(float)
+        raise InputError("c2=0 is out of range; allowed c2 != 0 (rad/s), it escapes theta2 = 0")
+    out_dtype = jnp.result_type(float)
+    with float64():
+        ref = _clik_float64(arm, dt, P, V, A, q0, elbow, alpha, delta, c2, blend_time,
+                            ramp_time, escape)
+    return Reference(*(jnp.asarray(a, out_dtype) for a in ref))
+
+
+def _clik_float64(arm, dt, P, V, A, q0, elbow, alpha, delta, c2, blend_time, ramp_time,
+                  escape) -> Reference:
+    """``clik_reference`` after its checks, inside the float64 context (numpy arrays)."""
+    dtype = jnp.float64
+    arm = jax.tree_util.tree_map(lambda f: jnp.asarray(f, dtype), arm)
     P, V, A = (jnp.asarray(x, dtype) for x in (P, V, A))
     n = (P.shape[0] - 1) // 2
     elbow = (1 if c2 > 0 else -1) if elbow is None else elbow
@@ -363,17 +399,17 @@ def clik_reference(arm: ArmParams, dt: float, P, V, A, *, q0=None, elbow: int | 
     singular = abs(float(wrap_angle(q0[1]))) <= delta
     kb = int(round(blend_time / dt)) if singular and escape == "blend" else 0
     if singular and escape == "blend" and kb < 2:
-        raise ValueError(f"blend_time={blend_time} is out of range; allowed >= 2 dt = {2 * dt}"
+        raise InputError(f"blend_time={blend_time} is out of range; allowed >= 2 dt = {2 * dt}"
                          " (the start is singular)")
     if kb and kb < n and abs(float(wrap_angle(ik_branch(arm, P[2 * kb], elbow)[1]))) <= delta:
-        raise ValueError(f"blend_time={blend_time}: the path is still within delta={delta} rad"
+        raise InputError(f"blend_time={blend_time}: the path is still within delta={delta} rad"
                          " of the singular set when the escape ends; allowed a longer"
                          " blend_time or a path that leaves the singular start sooner")
     ref = _reference(arm, P, V, A, q0, jnp.asarray(dt, dtype), jnp.asarray(alpha, dtype),
                      jnp.asarray(delta, dtype), jnp.asarray(c2, dtype), n, kb, escape,
                      float(ramp_time))
     _check_band(ref, delta, kb if escape == "blend" else None)
-    return ref
+    return Reference(*(np.asarray(a) for a in ref))
 
 
 def _check_band(ref: Reference, delta: float, kb: int | None) -> None:
@@ -385,7 +421,7 @@ def _check_band(ref: Reference, delta: float, kb: int | None) -> None:
     back = np.flatnonzero(th[kb:] <= delta)
     if back.size or not np.all(np.isfinite(np.asarray(ref.qdd))):
         k = kb + int(back[0]) if back.size else 0
-        raise ValueError(f"path: the joint reference is in the singular band |theta2 - 2k pi|"
+        raise InputError(f"path: the joint reference is in the singular band |theta2 - 2k pi|"
                          f" <= delta={delta} rad at t = {float(ref.t[k]):.4f} s (or is not"
                          " finite); allowed paths that stay clear of the singular circles")
 
@@ -412,17 +448,30 @@ def check_path(arm: ArmParams, plan: OctagonPlan, margin: float) -> None:
     edge_pts = verts[None] + s * (nxt - verts)[None]
     r_edge = np.hypot(edge_pts[..., 0], edge_pts[..., 1])
     if r_vert.max() > r_out:
-        raise ValueError(
+        raise InputError(
             f"octagon: max radius {r_vert.max():.4f} m is out of range; allowed r <= l1 + l2 -"
             f" margin = {r_out:.4f} m (workspace boundary, singular circle of eq. 14)")
     if r_edge.min() < r_in:
-        raise ValueError(
+        raise InputError(
             f"octagon: min radius {r_edge.min():.4f} m is out of range; allowed r >= |l1 - l2| +"
             f" margin = {r_in:.4f} m (inner singular circle of eq. 14)")
 
 
+def check_plan(plan: OctagonPlan, dt: float) -> OctagonPlan:
+    """Validate an ``OctagonPlan`` for control period ``dt`` (s); returns it unchanged."""
+    check_finite("plan.center", check_shape("plan.center", plan.center, (2,)))
+    for f in ("radius", "approach_time", "segment_time", "hold_time", "start_angle"):
+        check_shape(f"plan.{f}", getattr(plan, f), ())
+    check_finite("plan.start_angle", plan.start_angle)
+    check_range("plan.radius", plan.radius, 0.0)
+    for f in ("approach_time", "segment_time"):
+        check_range(f"plan.{f}", getattr(plan, f), dt, lo_open=False)
+    check_range("plan.hold_time", plan.hold_time, 0.0, lo_open=False)
+    return plan
+
+
 def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
-                      plan: OctagonPlan = OctagonPlan(), alpha: float = 50.0,
+                      plan: OctagonPlan = OctagonPlan(), alpha: float | None = None,
                       delta: float = 0.05, c2: float = 1.0, margin: float = 0.02,
                       blend_time: float = 0.15, ramp_time: float = 0.0,
                       escape: str = "blend") -> Reference:
@@ -436,8 +485,8 @@ def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
         Control period (s), 0 < dt <= 0.05.
     plan : OctagonPlan
         Octagon geometry and timing (documented defaults).
-    alpha : float
-        CLIK error gain of eq. (15) (1/s), 0 < alpha * dt < 1.
+    alpha : float, optional
+        CLIK error gain of eq. (15) (1/s), 0 < alpha * dt < 1; default ``clik_alpha(dt)``.
     delta : float
         Half-width of the singular band |theta2 - 2k pi| <= delta (rad); A lies in it.
     c2 : float
@@ -449,20 +498,35 @@ def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
 
     Returns
     -------
-    Reference with n = round(duration / dt) + 1 samples.
+    Reference with n = round(duration / dt) + 1 samples (at most ``limits.MAX_STEPS``),
+    planned in float64 (``clik_reference``).
     """
     check_arm(arm)
     check_range("dt", dt, 0.0, 0.05)  # alpha, delta, c2: checked by clik_reference
     check_range("margin", margin, 0.0, lo_open=False)
-    check_range("plan.radius", plan.radius, 0.0)
-    for f in ("approach_time", "segment_time"):
-        check_range(f"plan.{f}", getattr(plan, f), dt, lo_open=False)
-    check_range("plan.hold_time", plan.hold_time, 0.0, lo_open=False)
+    check_plan(plan, dt)
     check_path(arm, plan, margin)
+    n = steps_for(plan.duration(), dt)
     coef, t0, t1 = _segment_tables(arm, plan)
-    n = int(round(plan.duration() / dt)) + 1
-    dtype = jnp.result_type(float)
-    path = tuple(jnp.asarray(a, dtype=dtype) for a in (coef, t0, t1))
-    P, V, A = path_tables(lambda t: cartesian_path(t, *path), n, dt)
-    return clik_reference(arm, dt, P, V, A, q0=jnp.zeros(2, dtype), alpha=alpha, delta=delta,
+    with float64():  # the path tables too: t = j dt / 2 in float32 is off by ~1e-7 s
+        path = tuple(jnp.asarray(a, dtype=jnp.float64) for a in (coef, t0, t1))
+        P, V, A = (np.asarray(x) for x in path_tables(lambda t: cartesian_path(t, *path), n,
+                                                      dt))
+    return clik_reference(arm, dt, P, V, A, q0=np.zeros(2), alpha=alpha, delta=delta,
                           c2=c2, blend_time=blend_time, ramp_time=ramp_time, escape=escape)
+
+
+def check_reference(ref: Reference) -> Reference:
+    """Validate a concrete ``Reference``: t (n,), the others (n, 2), n >= 2, all finite."""
+    if not isinstance(ref, Reference):
+        raise InputError(f"reference must be a Reference, got {type(ref).__name__}")
+    if not is_concrete(ref):
+        return ref
+    t = np.shape(ref.t)
+    if len(t) != 1 or t[0] < 2:
+        raise InputError(f"Reference.t: shape {t} is not allowed; expected (n,) with n >= 2")
+    for f in Reference._fields[1:]:
+        check_shape(f"Reference.{f}", getattr(ref, f), (t[0], 2))
+    for f in Reference._fields:
+        check_finite(f"Reference.{f}", getattr(ref, f))
+    return ref

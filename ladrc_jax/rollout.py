@@ -14,9 +14,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from ladrc_jax import scenarios as sc
+from ladrc_jax.errors import InputError, InputTypeError
+from ladrc_jax.limits import check_rollout_memory
 from ladrc_jax.loop import LoopOptions, Reducer, StepRecord, check_loop, reference_dt, run_loop
 from ladrc_jax.params import ArmParams, as_arrays, check_arm, check_gains
-from ladrc_jax.planner import Reference
+from ladrc_jax.planner import Reference, check_reference
+from ladrc_jax.precision import check_roundoff
 
 __all__ = ["Trajectory", "trajectory_reducer", "loss_reducer", "loop_options", "simulate",
            "rollout_loss"]
@@ -96,7 +99,7 @@ def loop_options(options: LoopOptions | None, integrator: str, substeps: int, es
     """``options`` if given, else one built (and validated) from the separate keywords."""
     if options is not None:
         if not isinstance(options, LoopOptions):
-            raise TypeError(f"options must be LoopOptions, got {type(options).__name__}")
+            raise InputTypeError(f"options must be LoopOptions, got {type(options).__name__}")
         return options
     return LoopOptions(integrator, substeps, eso, float(diverge_threshold))
 
@@ -107,8 +110,11 @@ def _checked(arm, gains, reference, scenario, dt, options):
     check_arm(arm)
     check_gains(gains)
     sc.check_scenario(scenario)
+    check_reference(reference)
     check_loop(options, gains)
-    return scenario, reference_dt(reference, dt)
+    dt = reference_dt(reference, dt)
+    check_roundoff(dt, reference.q.dtype)
+    return scenario, dt
 
 
 def simulate(arm: ArmParams, gains, reference: Reference, scenario: sc.Scenario | None = None, *,
@@ -162,6 +168,7 @@ def simulate(arm: ArmParams, gains, reference: Reference, scenario: sc.Scenario 
     """
     options = loop_options(options, integrator, substeps, eso, diverge_threshold)
     scenario, dt = _checked(arm, gains, reference, scenario, dt, options)
+    check_rollout_memory(reference.t.shape[0], reference.q.dtype.itemsize)
     return _rollout(as_arrays(arm), as_arrays(gains), reference, scenario, dt=dt,
                     options=options)
 
@@ -170,8 +177,18 @@ def simulate(arm: ArmParams, gains, reference: Reference, scenario: sc.Scenario 
 def _loss_rollout(arm, gains, ref: Reference, s: sc.Scenario, *, dt, options, segment,
                   checkpoint):
     reducer = loss_reducer(ref.t.shape[0], ref.x.dtype, segment)
-    return run_loop(arm, gains, ref, s, reducer, dt=dt, options=options,
+    gains, finite = _finite_gains(gains)
+    loss = run_loop(arm, gains, ref, s, reducer, dt=dt, options=options,
                     segment=segment if checkpoint else None)
+    return jnp.where(finite, loss, jnp.inf)
+
+
+def _finite_gains(gains):
+    """(gains with each non-finite entry replaced by 1, whether all were finite). Traced gains
+    are not checked; this way a NaN gain gives inf with a zero gradient, not NaN."""
+    leaves = jax.tree_util.tree_leaves(gains)
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(g)) for g in leaves]))
+    return jax.tree_util.tree_map(lambda g: jnp.where(jnp.isfinite(g), g, 1.0), gains), finite
 
 
 def rollout_loss(arm: ArmParams, gains, reference: Reference,
@@ -208,7 +225,7 @@ def rollout_loss(arm: ArmParams, gains, reference: Reference,
     options = loop_options(options, integrator, substeps, eso, diverge_threshold)
     scenario, dt = _checked(arm, gains, reference, scenario, dt, options)
     if segment is not None and not (isinstance(segment, int) and segment >= 1):
-        raise ValueError(f"segment={segment!r} is out of range; allowed integers >= 1")
+        raise InputError(f"segment={segment!r} is out of range; allowed integers >= 1")
     segment = segment or max(1, int(np.ceil(np.sqrt(reference.t.shape[0]))))
     return _loss_rollout(as_arrays(arm), as_arrays(gains), reference, scenario, dt=dt,
                          options=options, segment=segment, checkpoint=bool(checkpoint))

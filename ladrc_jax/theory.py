@@ -64,6 +64,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from ladrc_jax.dynamics import bias_forces, input_gains, mass_matrix
+from ladrc_jax.errors import InputError, InputTypeError
 from ladrc_jax.observer import ESO_METHODS, continuous_eso, discrete_eso
 from ladrc_jax.params import LADRCGains
 
@@ -75,9 +76,9 @@ OCTAGON_THETA2 = tuple(float(x) for x in np.linspace(0.0, 2.45, 12))
 
 def _check_eso(eso: str, plant: str) -> None:
     if eso not in ESO_METHODS:
-        raise ValueError(f"eso={eso!r} is not allowed; choose one of {ESO_METHODS}")
+        raise InputError(f"eso={eso!r} is not allowed; choose one of {ESO_METHODS}")
     if plant not in PLANTS:
-        raise ValueError(f"plant={plant!r} is not allowed; choose one of {PLANTS}")
+        raise InputError(f"plant={plant!r} is not allowed; choose one of {PLANTS}")
 
 
 def _float(*xs):
@@ -163,7 +164,7 @@ def spectral_radius(wc, wo, b0, b, dt=None, eso="zoh", alpha=(3.0, 3.0, 1.0), pl
     ``ValueError``; use ``spectral_abscissa`` instead.
     """
     if dt is None:
-        raise ValueError("spectral_radius: dt=None is not allowed; allowed dt > 0 (s)"
+        raise InputError("spectral_radius: dt=None is not allowed; allowed dt > 0 (s)"
                          " (use spectral_abscissa for the continuous loop)")
     return jnp.max(jnp.abs(closed_loop_eigenvalues(wc, wo, b0, b, dt, eso, alpha, plant)))
 
@@ -303,7 +304,7 @@ def _sup_tail(fn_key, alpha, x_max, step):
         a = np.asarray(alpha, float)
         A = np.array([[-a[0], 1.0, 0.0], [-a[1], 0.0, 1.0], [-a[2], 0.0, 0.0]])
         if np.max(np.linalg.eigvals(A).real) >= 0:
-            raise ValueError(f"alpha={tuple(alpha)} is not allowed; the matrix A of (26) must"
+            raise InputError(f"alpha={tuple(alpha)} is not allowed; the matrix A of (26) must"
                              " be Hurwitz (a1, a2, a3 > 0 and a1 a2 > a3)")
         g = np.max(np.abs(_expm_grid(A, step, x.size)), axis=(-2, -1))
     else:  # the three entry shapes of e^{A_e t} for the double pole, x = wc t
@@ -403,7 +404,7 @@ def theorem1_bound(wo, delta, xi0=0.0, alpha=(3.0, 3.0, 1.0), scaling="corrected
     (..., 3): bounds in rad, rad/s, rad/s^2.
     """
     if scaling not in SCALINGS:
-        raise ValueError(f"scaling={scaling!r} is not allowed; choose one of {SCALINGS}")
+        raise InputError(f"scaling={scaling!r} is not allowed; choose one of {SCALINGS}")
     nu, mu = observer_constants(alpha)
     wo, delta = (jnp.asarray(x, jnp.result_type(float))[..., None] for x in (wo, delta))
     xi0 = jnp.asarray(xi0, wo.dtype)
@@ -669,7 +670,7 @@ def loop_jacobian(arm, gains: LADRCGains, ref, k, scenario=None, *, dt, integrat
     from ladrc_jax.params import as_arrays
 
     if not isinstance(gains, LADRCGains):
-        raise TypeError(f"gains must be LADRCGains, got {type(gains).__name__}")
+        raise InputTypeError(f"gains must be LADRCGains, got {type(gains).__name__}")
     scenario = sc.scenario("nominal") if scenario is None else scenario
     arm, gains = as_arrays(arm), as_arrays(gains)
     init, step = closed_loop(arm, gains, scenario, dt=dt,

@@ -26,6 +26,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from ladrc_jax.errors import InputError
 from ladrc_jax.kinematics import forward_kinematics, jacobian, jacobian_dot
 from ladrc_jax.params import ArmParams, check_arm, check_range
 from ladrc_jax.planner import (
@@ -36,7 +37,7 @@ from ladrc_jax.planner import (
     quintic_coefficients,
 )
 
-CLIK_DEFAULTS = dict(alpha=50.0, delta=0.05, c2=1.0, blend_time=0.15)
+CLIK_DEFAULTS = dict(alpha=None, delta=0.05, c2=1.0, blend_time=0.15)  # alpha: clik_alpha(dt)
 
 
 def hanging_start(arm: ArmParams) -> np.ndarray:
@@ -57,16 +58,16 @@ def check_workspace(
     r_in, r_out = abs(l1 - l2) + margin, l1 + l2 - margin
     r = np.hypot(pts[:, 0], pts[:, 1])
     if not np.all(np.isfinite(r)):
-        raise ValueError(f"{what}: the path is not finite")
+        raise InputError(f"{what}: the path is not finite")
     inside = np.flatnonzero(r <= r_out)
     first = int(inside[0]) if (start_on_boundary and inside.size) else 0
     if r.max() > l1 + l2 + 1e-12 or r[first:].max() > r_out:
-        raise ValueError(
+        raise InputError(
             f"{what}: max radius {r[first:].max():.4f} m is out of range; allowed r <= l1 + l2 -"
             f" margin = {r_out:.4f} m (workspace boundary, singular circle of eq. 14)"
         )
     if r.min() < r_in:
-        raise ValueError(
+        raise InputError(
             f"{what}: min radius {r.min():.4f} m is out of range; allowed r >= |l1 - l2| +"
             f" margin = {r_in:.4f} m (inner singular circle of eq. 14)"
         )
@@ -100,7 +101,7 @@ def _waypoint_tables(arm: ArmParams, plan: WaypointPlan):
     holds = np.zeros(len(pts)) if plan.holds is None else np.asarray(plan.holds, float)
     start = hanging_start(arm) if plan.start is None else np.asarray(plan.start, float)
     if pts.shape[0] < 1 or dur.shape != (len(pts),) or holds.shape != (len(pts),):
-        raise ValueError(
+        raise InputError(
             f"waypoints: points {pts.shape}, durations {dur.shape}, holds"
             f" {holds.shape} are not allowed; expected (N, 2), (N,), (N,), N >= 1"
         )
@@ -230,7 +231,7 @@ def circle_reference(
     check_range("circle.approach_time", plan.approach_time, dt, lo_open=False)
     check_range("circle.hold_time", plan.hold_time, 0.0, lo_open=False)
     if plan.direction not in (1, -1):
-        raise ValueError(
+        raise InputError(
             f"circle.direction={plan.direction!r} is not allowed; allowed 1"
             " (counter-clockwise) or -1 (clockwise)"
         )
@@ -281,13 +282,13 @@ def read_samples(path: str | os.PathLike) -> tuple[str, np.ndarray, np.ndarray]:
         with open(path, newline="") as f:
             rows = list(csv.reader(f))
     except OSError as exc:
-        raise ValueError(f"{name}: cannot be read ({exc.strerror})") from None
+        raise InputError(f"{name}: cannot be read ({exc.strerror})") from None
     if not rows:
-        raise ValueError(f"{name}: empty; expected a header t, x, y or t, q1, q2")
+        raise InputError(f"{name}: empty; expected a header t, x, y or t, q1, q2")
     header = [h.strip() for h in rows[0]]
     kind = next((k for k, cols in CSV_COLUMNS.items() if set(cols) <= set(header)), None)
     if kind is None:
-        raise ValueError(
+        raise InputError(
             f"{name}: columns {header} are not allowed; expected t, x, y"
             " (Cartesian, m) or t, q1, q2 (joint, rad)"
         )
@@ -297,18 +298,18 @@ def read_samples(path: str | os.PathLike) -> tuple[str, np.ndarray, np.ndarray]:
         try:
             data[i] = [float(row[j]) for j in idx]
         except (ValueError, IndexError):
-            raise ValueError(
+            raise InputError(
                 f"{name}: row {i + 2} is not allowed; expected 3 numbers in"
                 f" {', '.join(CSV_COLUMNS[kind])}, got {row}"
             ) from None
     if len(data) < MIN_CSV_ROWS:
-        raise ValueError(f"{name}: {len(data)} rows is too short; allowed >= {MIN_CSV_ROWS}")
+        raise InputError(f"{name}: {len(data)} rows is too short; allowed >= {MIN_CSV_ROWS}")
     bad = np.flatnonzero(~np.all(np.isfinite(data), axis=1))
     if bad.size:
-        raise ValueError(f"{name}: row {int(bad[0]) + 2} is not finite (NaN or inf)")
+        raise InputError(f"{name}: row {int(bad[0]) + 2} is not finite (NaN or inf)")
     back = np.flatnonzero(np.diff(data[:, 0]) <= 0)
     if back.size:
-        raise ValueError(
+        raise InputError(
             f"{name}: t is not strictly increasing at row {int(back[0]) + 3}"
             f" (t = {data[back[0] + 1, 0]} after {data[back[0], 0]})"
         )
@@ -319,7 +320,7 @@ def _spline(t, y, bc: str):
     try:
         from scipy.interpolate import CubicSpline
     except ModuleNotFoundError:
-        raise ValueError("csv plans need scipy (pip install 'ladrc-jax[csv]')") from None
+        raise InputError("csv plans need scipy (pip install 'ladrc-jax[csv]')") from None
     bc_type = {"clamped": "clamped", "natural": "natural", "not-a-knot": "not-a-knot"}[bc]
     return CubicSpline(t - t[0], y, axis=0, bc_type=bc_type)
 
@@ -352,13 +353,13 @@ def csv_reference(
     check_arm(arm)
     check_range("dt", dt, 0.0, 0.05)
     if boundary not in CSV_BOUNDARY:
-        raise ValueError(f"boundary={boundary!r} is not allowed; choose one of {CSV_BOUNDARY}")
+        raise InputError(f"boundary={boundary!r} is not allowed; choose one of {CSV_BOUNDARY}")
     kind, t, y = read_samples(path)
     sp = _spline(t, y, boundary)
     span = t[-1] - t[0]
     n = int(np.floor(span / dt + 1e-9)) + 1
     if n < 2:
-        raise ValueError(f"{Path(path).name}: spans {span} s, shorter than dt={dt}")
+        raise InputError(f"{Path(path).name}: spans {span} s, shorter than dt={dt}")
     dtype = jnp.result_type(float)
     if kind == "cartesian":
         th = np.minimum(np.arange(2 * n + 1) * (dt / 2), span)

@@ -87,14 +87,14 @@ def run(args) -> int:
 
         jax.config.update("jax_enable_x64", True)
     import ladrc_jax as lj
-    from ladrc_jax.io import json_safe, write_json
+    from ladrc_jax.io import json_safe, prepare_output_dir, write_json
     from tuning import sweep as sw
     from tuning.sweep_plots import write_figures
 
     specs = args.grid or ["wo=50:1500:64", "wc=5:200:64"]
     try:
         axes = [sw.parse_axis(s) for s in specs]
-    except ValueError as exc:
+    except lj.InputError as exc:
         raise UsageError(f"argument --grid: {exc}") from None
     names = [a.name for a in axes]
     if "dt" in names and args.dt is not None:
@@ -112,6 +112,7 @@ def run(args) -> int:
                                                        lj.LADRCGains):
         raise UsageError(f"argument --gains: {args.gains} holds PID gains; sweep takes LADRC"
                          " gains")
+    prepare_output_dir(args.out)
     t0 = time.perf_counter()
     result = sw.sweep(axes, mode="list" if args.list else "grid", arm=arm, gains=gains,
                       scenario=args.scenario, plan=plan, reference=reference, dt=dt, eso=args.eso,

@@ -53,6 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import ladrc_jax as lj
+from ladrc_jax.errors import InputError, InputTypeError
 from ladrc_jax.params import check_range
 from tuning.cache import memoised
 
@@ -126,10 +127,10 @@ class ObjectiveConfig:
             check_range(f"ObjectiveConfig.{name}", getattr(self, name), 0.0)
         check_range("ObjectiveConfig.sat_onset", self.sat_onset, 0.0, 0.999, lo_open=False)
         if self.reduce not in REDUCTIONS:
-            raise ValueError(f"ObjectiveConfig.reduce={self.reduce!r} is not allowed; choose one"
+            raise InputError(f"ObjectiveConfig.reduce={self.reduce!r} is not allowed; choose one"
                              f" of {REDUCTIONS}")
         if not isinstance(self.loop, lj.LoopOptions):
-            raise TypeError(f"ObjectiveConfig.loop must be LoopOptions, got"
+            raise InputTypeError(f"ObjectiveConfig.loop must be LoopOptions, got"
                             f" {type(self.loop).__name__}")
 
 
@@ -137,16 +138,16 @@ def parse_spec(spec: str) -> tuple[str, float | None]:
     """Split a scenario spec ``NAME`` or ``NAME@KG`` (payload override in kg)."""
     name, _, payload = str(spec).partition("@")
     if name not in lj.SCENARIOS:
-        raise ValueError(f"scenario {spec!r}: name {name!r} is not allowed; choose one of"
+        raise InputError(f"scenario {spec!r}: name {name!r} is not allowed; choose one of"
                          f" {list(lj.SCENARIOS)} (optionally NAME@PAYLOAD_KG)")
     if not payload:
         return name, None
     try:
         kg = float(payload)
     except ValueError:
-        raise ValueError(f"scenario {spec!r}: payload {payload!r} is not a number (kg)") from None
+        raise InputError(f"scenario {spec!r}: payload {payload!r} is not a number (kg)") from None
     if not (kg >= 0 and np.isfinite(kg)):
-        raise ValueError(f"scenario {spec!r}: payload {kg} is out of range; allowed [0, inf) kg")
+        raise InputError(f"scenario {spec!r}: payload {kg} is out of range; allowed [0, inf) kg")
     return name, kg
 
 
@@ -161,6 +162,16 @@ def realistic(s: lj.Scenario, noise_std: float = DEFAULT_NOISE_STD,
     return lj.check_scenario(s._replace(**over))
 
 
+def check_unique(specs: Sequence) -> None:
+    """``InputError`` when a scenario spec is given more than once (the results are keyed by
+    spec, so a repeat would silently collapse)."""
+    texts = [s for s in specs if isinstance(s, str)]
+    repeated = sorted({s for s in texts if texts.count(s) > 1})
+    if repeated:
+        raise InputError(f"scenarios: {repeated} given more than once; each scenario may"
+                         " appear once")
+
+
 def build_scenarios(specs: Sequence, *, plan: lj.OctagonPlan = TUNING_PLAN, seed: int = 0,
                     noise_std: float = DEFAULT_NOISE_STD, u_max=DEFAULT_U_MAX):
     """Scenarios from specs (``NAME``, ``NAME@KG`` or ``Scenario`` objects).
@@ -173,7 +184,8 @@ def build_scenarios(specs: Sequence, *, plan: lj.OctagonPlan = TUNING_PLAN, seed
     (names tuple, list of Scenario)
     """
     if len(specs) == 0:
-        raise ValueError("scenarios: an empty set is not allowed; give at least one")
+        raise InputError("scenarios: an empty set is not allowed; give at least one")
+    check_unique(specs)
     names, out = [], []
     for i, spec in enumerate(specs):
         if isinstance(spec, lj.Scenario):
@@ -426,7 +438,7 @@ def make_objective(arm: lj.ArmParams | None = None, scenarios: Sequence = DEFAUL
     arm = lj.ArmParams() if arm is None else arm
     lj.check_arm(arm)
     check_range("noise_std", noise_std, 0.0, lo_open=False)
-    check_range("u_max", u_max, 0.0)
+    check_range("u_max", u_max, 0.0, allow_inf=True)  # inf: no limit
     names, scens = build_scenarios(scenarios, plan=plan, seed=seed, noise_std=noise_std,
                                    u_max=u_max)
     if reference is None:

@@ -44,6 +44,9 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import ladrc_jax as lj
 from ladrc_jax import theory
+from ladrc_jax.errors import InputError, InputTypeError
+from ladrc_jax.params import check_range
+from ladrc_jax.precision import check_roundoff
 from tuning import sweep_analysis, sweep_axes, sweep_io
 from tuning.cache import chunked_map, memoised
 from tuning.sweep_analysis import *  # noqa: F403 - re-exported (module docstring)
@@ -239,6 +242,16 @@ def _add_bounds(results: dict, alpha) -> None:
         results[name] = np.where(div.reshape(div.shape + (1,) * (v.ndim - 1)), np.inf, v)
 
 
+def check_window(steady_start: float, ref: lj.Reference) -> None:
+    """The steady-state window [steady_start, end] holds samples of ``ref``; else the
+    theorem checks would pass on nothing (``InputError``)."""
+    end = float(np.asarray(ref.t)[-1])
+    if not steady_start < end:
+        raise InputError(f"steady_start={steady_start:g} s is out of range; allowed [0, {end:g})"
+                         f" s: the reference ends at t = {end:g} s, so the steady-state window"
+                         " would hold no sample")
+
+
 def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
           gains: lj.LADRCGains | None = None, scenario: str | lj.Scenario = "nominal",
           plan: lj.OctagonPlan = lj.OctagonPlan(), reference=None, dt: float = 1e-3,
@@ -279,15 +292,15 @@ def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
     lj.check_arm(arm)
     lj.check_gains(gains)
     if not isinstance(gains, lj.LADRCGains):
-        raise TypeError(f"gains must be LADRCGains, got {type(gains).__name__}")
+        raise InputTypeError(f"gains must be LADRCGains, got {type(gains).__name__}")
     scen = lj.scenario(scenario, plan=plan) if isinstance(scenario, str) else scenario
     lj.check_scenario(scen)
     options = lj.LoopOptions(integrator, substeps, eso, float(diverge_threshold))
     if not (isinstance(chunk_size, int) and chunk_size >= 1):
-        raise ValueError(f"chunk_size={chunk_size!r} is out of range; allowed integers >= 1")
+        raise InputError(f"chunk_size={chunk_size!r} is out of range; allowed integers >= 1")
     axes = as_axes(axes)
     if not axes:
-        raise ValueError("axes=[] is not allowed; give at least one axis")
+        raise InputError("axes=[] is not allowed; give at least one axis")
     table, dims, coords, shape = points_table(axes, mode)
     names = [a.name for a in axes]
     devs = list(jax.devices() if devices is None else devices)
@@ -299,6 +312,9 @@ def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
     arm_a, gains_a = lj.as_arrays(arm), lj.as_arrays(gains)
     dt_col = names.index("dt") if "dt" in names else None
     dts = np.unique(table[:, dt_col]) if dt_col is not None else np.array([dt])
+    for dt_v in dts:
+        check_roundoff(float(dt_v))
+    check_range("steady_start", steady_start, 0.0, lo_open=False)
     results: dict[str, np.ndarray] = {}
     bar = tqdm(total=table.shape[0], desc="sweep", unit="pt", file=sys.stderr,
                disable=(not sys.stderr.isatty()) if progress is None else not progress)
@@ -310,6 +326,7 @@ def sweep(axes, *, mode: str = "grid", arm: lj.ArmParams | None = None,
             ref = (lj.octagon_reference(arm, dt=dt_v, plan=plan) if reference is None
                    else reference(dt_v))
             n = ref.t.shape[0]
+            check_window(steady_start, ref)
             js = tuple(int(k) for k in np.linspace(0, n - 1, jacobian_samples + 2)[1:-1])
             cfg = _Static(dt_v, options, float(steady_start), js,
                           tuple(float(x) for x in theta2),

@@ -27,6 +27,8 @@ import numpy as np
 
 import ladrc_jax as lj
 from ladrc_jax import theory
+from ladrc_jax.errors import InputError
+from ladrc_jax.limits import check_points
 
 __all__ = ["GAIN_AXES", "RATIO_AXES", "SCENARIO_AXES", "AXES", "LOG_AXES", "B0_THETA2", "Axis",
            "axis_spacing", "parse_axis", "as_axes", "points_table", "apply_point"]
@@ -56,20 +58,20 @@ def axis_spacing(name: str) -> str:
 
 def _check_axis_values(name: str, values: np.ndarray) -> None:
     if name not in AXES:
-        raise ValueError(f"axis name={name!r} is not allowed; choose one of {list(AXES)}")
+        raise InputError(f"axis name={name!r} is not allowed; choose one of {list(AXES)}")
     if values.ndim != 1 or values.size == 0:
-        raise ValueError(f"axis {name}: values must be a non-empty 1-D list")
+        raise InputError(f"axis {name}: values must be a non-empty 1-D list")
     if not np.all(np.isfinite(values)) and not name.startswith("u_max"):
-        raise ValueError(f"axis {name}={values.tolist()} is out of range; allowed finite values")
+        raise InputError(f"axis {name}={values.tolist()} is out of range; allowed finite values")
     positive = GAIN_AXES + RATIO_AXES + ("dt", "u_max", "u_max1", "u_max2")
     if name in positive and np.any(values <= 0):
-        raise ValueError(f"axis {name}={values[values <= 0].tolist()} is out of range;"
+        raise InputError(f"axis {name}={values[values <= 0].tolist()} is out of range;"
                          " allowed (0, inf)")
     if name in ("payload", "noise", "noise1", "noise2") and np.any(values < 0):
-        raise ValueError(f"axis {name}={values[values < 0].tolist()} is out of range;"
+        raise InputError(f"axis {name}={values[values < 0].tolist()} is out of range;"
                          " allowed [0, inf)")
     if name == "dt" and np.any(values > 0.05):
-        raise ValueError(f"axis dt={values[values > 0.05].tolist()} is out of range;"
+        raise InputError(f"axis dt={values[values > 0.05].tolist()} is out of range;"
                          " allowed (0, 0.05]")
 
 def parse_axis(spec: str) -> Axis:
@@ -80,11 +82,11 @@ def parse_axis(spec: str) -> Axis:
     ``wo=lin:100:1000:10``.
     """
     if "=" not in spec:
-        raise ValueError(f"grid spec {spec!r} is not allowed; expected NAME=LO:HI:N or"
+        raise InputError(f"grid spec {spec!r} is not allowed; expected NAME=LO:HI:N or"
                          " NAME=V1,V2,...")
     name, rhs = (s.strip() for s in spec.split("=", 1))
     if name not in AXES:
-        raise ValueError(f"grid name={name!r} is not allowed; choose one of {list(AXES)}")
+        raise InputError(f"grid name={name!r} is not allowed; choose one of {list(AXES)}")
     spacing = axis_spacing(name)
     m = re.fullmatch(r"(?:(lin|log):)?([^:,]+):([^:,]+):([^:,]+)", rhs)
     try:
@@ -92,11 +94,11 @@ def parse_axis(spec: str) -> Axis:
             spacing = m.group(1) or spacing
             lo, hi, n = float(m.group(2)), float(m.group(3)), m.group(4)
             if not n.isdigit() or int(n) < 1:
-                raise ValueError(f"grid {name}: N={n!r} is not allowed; allowed integer >= 1")
-            n = int(n)
+                raise InputError(f"grid {name}: N={n!r} is not allowed; allowed integer >= 1")
+            n = check_points(int(n), f"grid {name}")
             if spacing == "log":
                 if lo <= 0 or hi <= 0:
-                    raise ValueError(f"grid {name}: log spacing needs LO, HI > 0, got {rhs!r}")
+                    raise InputError(f"grid {name}: log spacing needs LO, HI > 0, got {rhs!r}")
                 values = np.geomspace(lo, hi, n)
             else:
                 values = np.linspace(lo, hi, n)
@@ -105,7 +107,7 @@ def parse_axis(spec: str) -> Axis:
     except ValueError as exc:
         if str(exc).startswith("grid"):
             raise
-        raise ValueError(f"grid spec {spec!r} is not allowed; expected NAME=LO:HI:N or"
+        raise InputError(f"grid spec {spec!r} is not allowed; expected NAME=LO:HI:N or"
                          " NAME=V1,V2,... with numbers") from None
     _check_axis_values(name, values)
     return Axis(name, values)
@@ -120,21 +122,22 @@ def as_axes(axes) -> list[Axis]:
         out.append(a)
     names = [a.name for a in out]
     if len(set(names)) != len(names):
-        raise ValueError(f"axes {names} are not allowed; each axis name may appear once")
+        raise InputError(f"axes {names} are not allowed; each axis name may appear once")
     for tied, pair in (("wc", ("wc1", "wc2")), ("wo", ("wo1", "wo2")), ("b0", ("b01", "b02")),
                        ("noise", ("noise1", "noise2")), ("u_max", ("u_max1", "u_max2")),
                        ("b0_ratio", ("b0_ratio1", "b0_ratio2"))):
         if tied in names and any(p in names for p in pair):
-            raise ValueError(f"axes {tied} and {'/'.join(pair)} are not allowed together")
+            raise InputError(f"axes {tied} and {'/'.join(pair)} are not allowed together")
     if "wo_wc" in names and any(n in names for n in ("wo", "wo1", "wo2")):
-        raise ValueError("axes wo_wc and wo are not allowed together (wo = wo_wc x wc)")
+        raise InputError("axes wo_wc and wo are not allowed together (wo = wo_wc x wc)")
     if any(n.startswith("b0_ratio") for n in names) and any(n in names
                                                             for n in ("b0", "b01", "b02")):
-        raise ValueError("axes b0_ratio and b0 are not allowed together")
+        raise InputError("axes b0_ratio and b0 are not allowed together")
     return out
 
 def points_table(axes: list[Axis], mode: str):
     if mode == "grid":
+        check_points(float(np.prod([float(len(a.values)) for a in axes])), "grid")
         grids = np.meshgrid(*[a.values for a in axes], indexing="ij")
         table = np.stack([g.reshape(-1) for g in grids], axis=-1)
         dims = tuple(a.name for a in axes)
@@ -143,13 +146,13 @@ def points_table(axes: list[Axis], mode: str):
     elif mode == "list":
         lens = {len(a.values) for a in axes}
         if len(lens) != 1:
-            raise ValueError(f"mode='list' needs axes of one length, got "
+            raise InputError(f"mode='list' needs axes of one length, got "
                              f"{ {a.name: len(a.values) for a in axes} }")
         table = np.stack([a.values for a in axes], axis=-1)
         dims, shape = ("point",), (table.shape[0],)
         coords = {a.name: np.asarray(a.values) for a in axes}
     else:
-        raise ValueError(f"mode={mode!r} is not allowed; choose 'grid' or 'list'")
+        raise InputError(f"mode={mode!r} is not allowed; choose 'grid' or 'list'")
     return table, dims, coords, shape
 
 def _set(x, j, v):
