@@ -58,6 +58,8 @@ from ladrc_jax.scenarios import (
                                 scenario,
                                 stack_scenarios,
 )
+from ladrc_jax.scenarios import describe as describe_scenario
+from ladrc_jax.study import DEMO_SCENARIOS, Study, paper_study, study_table
 from ladrc_jax.theory import (
     OCTAGON_THETA2,
     PLANTS,

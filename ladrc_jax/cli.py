@@ -1,7 +1,10 @@
 """Command-line interface: ``ladrc-jax demo | simulate | ...``.
 
-Exit status: 0 success, 2 bad arguments (one-line message naming the argument), 1 other
-failure. Other packages add subcommands through the entry-point group
+Exit status: 0 success, 2 bad arguments (one-line message naming the argument), 3 the
+simulation diverged (``simulate``: its metrics are then null and ``diverged`` true), 1 other
+failure. A command that writes files refuses an existing, non-empty ``--out`` directory
+unless ``--force`` is given (exit 2). Every file and key written is listed in
+docs/outputs.md. Other packages add subcommands through the entry-point group
 ``ladrc_jax.commands``: each entry point is a function ``register(subparsers)`` that adds a
 parser and sets ``func=callable(args) -> int`` as its default.
 """
@@ -13,13 +16,13 @@ import json
 import math
 import re
 import sys
-import time
+import textwrap
 from importlib.metadata import entry_points
 from pathlib import Path
 
 import numpy as np
 
-DEMO_SCENARIOS = ("nominal", "payload", "corner_steps", "edge_steps")
+EXIT_DIVERGED = 3
 PAPER_TABLES = ("simulation", "experiment")
 LADRC_KEYS, PID_KEYS = ("wc", "wo", "b0"), ("kp", "ki", "kd")
 
@@ -28,11 +31,69 @@ class UsageError(Exception):
     """A bad command-line value; reported in one line with exit status 2."""
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """Descriptions and epilogs wrapped line by line, indented lines (tables of choices) kept
+    as written; every option with a default whose help does not already name it gets
+    "(default: ...)" appended."""
+
+    def _fill_text(self, text, width, indent):
+        return "\n".join(indent + line if line.startswith("  ") or not line.strip()
+                         else textwrap.fill(line, width, initial_indent=indent,
+                                            subsequent_indent=indent)
+                         for line in text.splitlines())
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if (action.default in (None, False, argparse.SUPPRESS) or not action.option_strings
+                or "default" in text):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
 class Parser(argparse.ArgumentParser):
     """ArgumentParser whose errors are one line on stderr and exit status 2."""
 
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message):  # noqa: D401
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def choices_epilog(title: str, rows: dict) -> str:
+    """A help epilog listing ``{name: one-line description}`` under ``title``."""
+    width = max(map(len, rows)) + 2
+    return "\n".join([f"{title}:"] + [f"  {k:<{width}}{v}" for k, v in rows.items()])
+
+
+def scenario_epilog() -> str:
+    """The ``--scenario`` names with what each switches on (``scenarios.describe``)."""
+    from ladrc_jax.scenarios import descriptions
+
+    return choices_epilog("scenarios (--scenario NAME)", descriptions())
+
+
+def out_options(p: argparse.ArgumentParser, default: str) -> None:
+    """``--out DIR`` and ``--force`` (overwrite the files of an existing directory)."""
+    p.add_argument("--out", type=Path, default=Path(default), metavar="DIR",
+                   help="output directory; an existing non-empty one is refused without"
+                   f" --force (default: {default})")
+    p.add_argument("--force", action="store_true",
+                   help="write into an existing --out directory, replacing its files")
+
+
+def prepare_out(out: Path, force: bool, resume: bool = False) -> Path:
+    """Create ``out``; a UsageError if it is a file, or an existing non-empty directory
+    without ``force`` (``resume``: a run continued in its own directory)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"argument --out: {out} exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not (force or resume):
+        raise UsageError(f"argument --out: {out} exists and is not empty; choose another"
+                         " --out or pass --force to replace its files")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
 
 
 def positive_float(text: str) -> float:
@@ -65,20 +126,34 @@ def nonzero_float(text: str) -> float:
     return v
 
 
+ESO_HELP = ("observer discretisation: zoh (exact zero-order-hold current observer), euler"
+            " (forward Euler fed the current sample), euler_delayed (forward Euler that has"
+            " seen y only up to the previous sample, the paper's ode1)")
+
+
 def _sim_options(p: argparse.ArgumentParser) -> None:
     from ladrc_jax.observer import ESO_METHODS
     from ladrc_jax.rollout import INTEGRATORS
 
     p.add_argument("--dt", type=positive_float, default=1e-3, help="control period (s)")
-    p.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="plant integrator")
-    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help="observer discretisation")
+    p.add_argument("--integrator", choices=INTEGRATORS, default="rk4",
+                   help="plant integrator: rk4 (classical Runge-Kutta), euler (explicit),"
+                   " semi_implicit (symplectic Euler)")
+    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help=ESO_HELP)
 
 
 def _add_demo(sub) -> None:
-    p = sub.add_parser("demo", help="reproduce the paper's simulation study (Table 1 gains)",
-                       description="Run nominal, payload, corner_steps and edge_steps with Table 1"
-                       " LADRC and PID; print a table, write metrics.json and figures.")
-    p.add_argument("--out", type=Path, default=Path("demo_out"), help="output directory")
+    from ladrc_jax.scenarios import descriptions
+    from ladrc_jax.study import DEMO_SCENARIOS
+
+    p = sub.add_parser(
+        "demo", help="reproduce the paper's simulation study (Table 1 gains)",
+        description="Run nominal, payload, corner_steps and edge_steps with Table 1 LADRC and"
+        " PID (ladrc_jax.paper_study); print a table, write DIR/metrics.json and, per scenario,"
+        " tracking_<scenario>.png and error_<scenario>.png (docs/outputs.md).",
+        epilog=choices_epilog("scenarios", {k: v for k, v in descriptions().items()
+                                            if k in DEMO_SCENARIOS}))
+    out_options(p, "demo_out")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     _sim_options(p)
     p.set_defaults(func=run_demo)
@@ -98,29 +173,40 @@ def gains_source(text: str):
 def _gain_options(p: argparse.ArgumentParser) -> None:
     """--controller --gains --wc --wo --b0 --kp --ki --kd --armature (simulate, analyze)."""
     p.add_argument("--controller", choices=("ladrc", "pid"), default=None,
-                   help="controller (default: the gains file's kind, else ladrc)")
+                   help="ladrc (LESO + state-error feedback, eq. 22-23) or pid (default: the"
+                   " gains file's kind, else ladrc)")
     p.add_argument("--gains", type=gains_source, default="simulation", metavar="SOURCE",
                    help="start from Table 1 (simulation), Table 3 (experiment) or a JSON file:"
                    ' {"wc": [..], "wo": [..], "b0": [..]} (or kp, ki, kd, tf for PID) or a'
-                   " tuning report.json (its final gains)")
+                   " tuning report.json (its final gains) (default: simulation)")
     two = dict(nargs=2, metavar=("J1", "J2"))
-    p.add_argument("--wc", type=positive_float, help="controller bandwidths (rad/s)", **two)
-    p.add_argument("--wo", type=positive_float, help="observer bandwidths (rad/s)", **two)
-    p.add_argument("--b0", type=nonzero_float, help="input gains (rad/s^2/(N m))", **two)
-    p.add_argument("--kp", type=nonneg_float, help="PID proportional gains (N m/rad)", **two)
-    p.add_argument("--ki", type=nonneg_float, help="PID integral gains (N m/(rad s))", **two)
-    p.add_argument("--kd", type=nonneg_float, help="PID derivative gains (N m s/rad)", **two)
-    p.add_argument("--armature", type=nonneg_float, help="reflected inertia (kg m^2)", **two)
+    for name, kind, what in (("wc", positive_float, "controller bandwidths (rad/s)"),
+                             ("wo", positive_float, "observer bandwidths (rad/s)"),
+                             ("b0", nonzero_float, "input gains (rad/s^2/(N m))"),
+                             ("kp", nonneg_float, "PID proportional gains (N m/rad)"),
+                             ("ki", nonneg_float, "PID integral gains (N m/(rad s))"),
+                             ("kd", nonneg_float, "PID derivative gains (N m s/rad)")):
+        p.add_argument(f"--{name}", type=kind, help=f"{what} (default: from --gains)", **two)
+    p.add_argument("--armature", type=nonneg_float, **two,
+                   help="reflected actuator inertia (kg m^2); 0 0 is the bare Table 2 arm"
+                   " (default: the armature that makes b = Table 1's b0 at theta2 = 90 deg)")
 
 
 def _add_simulate(sub) -> None:
     from ladrc_jax.scenarios import SCENARIOS
 
-    p = sub.add_parser("simulate", help="one rollout; prints metrics",
-                       description="Simulate one controller in one scenario and print metrics.")
+    p = sub.add_parser(
+        "simulate", help="one rollout; prints metrics",
+        description="Simulate one controller in one scenario on the default octagon and print"
+        " its metrics (keys in docs/outputs.md). A diverged run prints null metrics with"
+        f" diverged true and exits with status {EXIT_DIVERGED}.",
+        epilog=scenario_epilog())
     _gain_options(p)
-    p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
-    p.add_argument("--payload", type=nonneg_float, help="tip payload (kg); overrides scenario")
+    p.add_argument("--scenario", choices=SCENARIOS, default="nominal", metavar="NAME",
+                   help="operating conditions, one of: " + ", ".join(SCENARIOS)
+                   + " (listed below)")
+    p.add_argument("--payload", type=nonneg_float, metavar="KG",
+                   help="tip payload (kg); overrides the scenario's (default: the scenario's)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     _sim_options(p)
     p.set_defaults(func=run_simulate)
@@ -149,14 +235,13 @@ def _add_analyze(sub) -> None:
         " crossover (docs/margins.md).")
     _gain_options(p)
     p.add_argument("--dt", type=positive_float, default=1e-3, help="control period (s)")
-    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help="observer discretisation")
+    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help=ESO_HELP)
     p.add_argument("--payload", type=nonneg_float, nargs="+", metavar="KG",
                    default=[0.0, 0.75, 1.5], help="tip payloads (kg) (default 0 0.75 1.5)")
     p.add_argument("--theta2", type=finite_float, nargs="+", metavar="RAD",
                    help="elbow angles (rad) (default: 16 evenly spaced from the smallest to the"
                    " largest theta2 the default octagon reference visits, 0 included)")
-    p.add_argument("--out", type=Path, default=Path("analyze_out"),
-                   help="output directory (default analyze_out)")
+    out_options(p, "analyze_out")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run_analyze)
 
@@ -277,14 +362,15 @@ def _gains_from_args(args):
 
 
 def _metric_lines(m: dict) -> str:
-    rows = []
-    for k, v in m.items():
-        rows.append(f"{k:>18}: {v}")
-    return "\n".join(rows)
+    """``key: value`` lines of a JSON-safe dict, values as in JSON (true, false, —)."""
+    from ladrc_jax.io import text_value
+
+    return "\n".join(f"{k:>18}: {text_value(v)}" for k, v in m.items())
 
 
 def run_simulate(args) -> int:
     import ladrc_jax as lj
+    from ladrc_jax.io import json_safe
 
     arm = lj.ArmParams()
     if args.armature is not None:
@@ -294,30 +380,14 @@ def run_simulate(args) -> int:
     scen = lj.scenario(args.scenario, **over)
     ref = lj.octagon_reference(arm, dt=args.dt)
     out = lj.simulate(arm, gains, ref, scen, dt=args.dt, integrator=args.integrator, eso=args.eso)
-    m = lj.tracking_metrics(out)
-    m = {"controller": args.controller, "scenario": args.scenario, **m}
+    m = json_safe({"controller": args.controller, "scenario": args.scenario,
+                   **lj.tracking_metrics(out)})
     if m["diverged"]:
-        print(f"ladrc-jax: warning: the simulation diverged at t = {m['diverged_time_s']:.3f} s;"
-              " error metrics are reported as null", file=sys.stderr)
-    if args.json:
-        from ladrc_jax.io import json_safe
-
-        print(json.dumps(json_safe(m), allow_nan=False))
-    else:
-        print(_metric_lines(m))
-    return 0
-
-
-def _table(results: dict) -> str:
-    head = (f"{'scenario':<14}{'controller':<11}{'rms (mm)':>10}{'max (mm)':>10}"
-            f"{'rms x':>9}{'rms y':>9}{'rms u (Nm)':>12}  diverged")
-    lines = [head, "-" * len(head)]
-    for scen, by_ctrl in results.items():
-        for ctrl, m in by_ctrl.items():
-            lines.append(f"{scen:<14}{ctrl:<11}{m['rms_error_m'] * 1e3:>10.4f}"
-                         f"{m['max_error_m'] * 1e3:>10.4f}{m['rms_x_m'] * 1e3:>9.4f}"
-                         f"{m['rms_y_m'] * 1e3:>9.4f}{m['rms_torque_Nm']:>12.4f}  {m['diverged']}")
-    return "\n".join(lines)
+        print(f"ladrc-jax simulate: the simulation diverged at t = {m['diverged_time_s']:.3f} s"
+              f" (a joint error beyond pi rad); its metrics are null, exit status"
+              f" {EXIT_DIVERGED}", file=sys.stderr)
+    print(json.dumps(m, allow_nan=False) if args.json else _metric_lines(m))
+    return EXIT_DIVERGED if m["diverged"] else 0
 
 
 def run_demo(args) -> int:
@@ -325,51 +395,29 @@ def run_demo(args) -> int:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from tqdm import tqdm
 
-    import ladrc_jax as lj
-    from ladrc_jax.io import save_figure, write_json
-    from ladrc_jax.plots import error_figure, tracking_figure
+    from ladrc_jax.io import json_safe, save_figure, write_json
+    from ladrc_jax.study import paper_study, study_table
 
-    t0 = time.perf_counter()
-    arm = lj.ArmParams()
-    ref = lj.octagon_reference(arm, dt=args.dt)
-    lad, pid = lj.paper_gains("simulation")
-    results, figures = {}, []
-    for name in tqdm(DEMO_SCENARIOS, desc="demo", unit="scenario", file=sys.stderr,
-                     disable=None):
-        scen = lj.scenario(name)
-        runs = {label: lj.simulate(arm, g, ref, scen, dt=args.dt, integrator=args.integrator,
-                                   eso=args.eso) for label, g in (("LADRC", lad), ("PID", pid))}
-        results[name] = {k: lj.tracking_metrics(v) for k, v in runs.items()}
-        events = np.asarray(scen.dist_t) if np.size(scen.dist_t) else None
-        figures.append((f"tracking_{name}.png",
-                        tracking_figure(runs, f"{name}: Table 1 LADRC vs PID", events)))
-        figures.append((f"error_{name}.png", error_figure(runs, f"{name}: |error|", events)))
-    out = args.out
-    for fname, fig in figures:
+    out = prepare_out(args.out, args.force)
+    study = paper_study(dt=args.dt, integrator=args.integrator, eso=args.eso, progress=True)
+    for fname, fig in study.figures.items():
         save_figure(fig, out / fname)
         plt.close(fig)
-    meta = {"gains": {"LADRC": lad._asdict(), "PID": pid._asdict()}, "dt": args.dt,
-            "integrator": args.integrator, "eso": args.eso, "arm": arm._asdict(),
-            "wall_time_s": time.perf_counter() - t0}
-    write_json(out / "metrics.json", {"results": results, "config": meta})
+    write_json(out / "metrics.json", {"results": study.results, "config": study.config})
     if args.json:
-        from ladrc_jax.io import json_safe
-
-        print(json.dumps(json_safe(results), allow_nan=False))
+        print(json.dumps(json_safe(study.results), allow_nan=False))
     else:
-        print(_table(results))
-        print(f"\nwrote {out / 'metrics.json'} and {len(figures)} figures in {out}/"
-              f" ({meta['wall_time_s']:.1f} s)")
+        print(study_table(study.results))
+        print(f"\nwrote {out / 'metrics.json'} and {len(study.figures)} figures in {out}/"
+              f" ({study.config['wall_time_s']:.1f} s)")
     return 0
 
 
-
-
-
 def _fmt(v, spec):
-    return "-" if v is None else format(v, spec)
+    from ladrc_jax.io import text_value
+
+    return text_value(v, spec)
 
 
 WORST_ROWS = (("upper gain margin (dB)", "gain_margin_up_db", "+.2f", "none (unbounded)"),
@@ -377,9 +425,9 @@ WORST_ROWS = (("upper gain margin (dB)", "gain_margin_up_db", "+.2f", "none (unb
               ("phase margin (deg)", "phase_margin_deg", ".2f", "no gain crossover"),
               ("delay margin (ms)", "delay_margin_s", ".3f", "no gain crossover"),
               ("delay margin (samples)", "delay_margin_samples", ".2f", "no gain crossover"),
-              ("peak sensitivity Ms", "ms", ".3f", "-"),
-              ("noise -> torque (N m/rad)", "noise_to_torque", ".4g", "-"),
-              ("spectral radius", "radius", ".5f", "-"))
+              ("peak sensitivity Ms", "ms", ".3f", "—"),
+              ("noise -> torque (N m/rad)", "noise_to_torque", ".4g", "—"),
+              ("spectral radius", "radius", ".5f", "—"))
 
 
 def _analyze_text(report, out: Path) -> str:
@@ -443,6 +491,7 @@ def _run_analyze(args) -> int:
     if args.armature is not None:
         arm = arm._replace(armature=tuple(args.armature))
     gains = _gains_from_args(args)
+    out = prepare_out(args.out, args.force)
     if (args.controller == "ladrc" and args.eso == "zoh"
             and not np.allclose(np.asarray(gains.alpha, float), (3.0, 3.0, 1.0))):
         raise UsageError(f"argument --eso: zoh needs alpha = (3, 3, 1), the gains have alpha ="
@@ -453,7 +502,6 @@ def _run_analyze(args) -> int:
     report["config"].update({"gains_source": source,
                              "theta2_source": "--theta2" if args.theta2 else
                              "default octagon reference (margins.envelope)"})
-    out = args.out
     kind = args.controller.upper()
     title = f"{kind} ({source}{', eso ' + args.eso if kind == 'LADRC' else ''})"
     for name, fig in margin_figures(curves, title).items():

@@ -9,6 +9,8 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
 
 def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: str = "w") -> Path:
     """Call ``write(fileobj)`` on a temporary file beside ``path``, then rename it into place."""
@@ -42,6 +44,16 @@ def json_safe(obj: Any) -> Any:
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
+
+
+def text_value(v: Any, spec: str = "") -> str:
+    """A value as the text tables print it, in the JSON convention: ``true`` / ``false``
+    for booleans and ``—`` where the JSON has ``null`` (None, inf, NaN)."""
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if v is None or (isinstance(v, (float, np.floating)) and not math.isfinite(v)):
+        return "—"
+    return format(v, spec)
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> Path:

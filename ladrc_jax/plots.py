@@ -1,83 +1,139 @@
-"""Figures analogous to the paper's Figures 5-7: x and y tracking, errors, the octagon."""
+"""Figures of rollouts (tracking, torque, disturbance, observer; cf. the paper's Figures 5-7)
+and of loop margins (``ladrc-jax analyze``)."""
 
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.patches import Patch
 
 COLORS = {"reference": "k", "LADRC": "tab:red", "PID": "tab:blue"}
+PULSE_COLOR = "0.85"
 
 
 def _traj_np(out):
-    return {k: np.asarray(getattr(out, k)) for k in ("t", "x", "x_ref")}
+    return {k: np.asarray(getattr(out, k)) for k in ("t", "x", "x_ref", "u", "d", "eso", "f_true")}
+
+
+def _colors(runs: dict) -> dict:
+    """A colour per run label: the fixed ones for LADRC / PID, the colour cycle otherwise."""
+    return {label: COLORS.get(label, f"C{i}") for i, label in enumerate(runs)}
+
+
+def pulse_spans(t, d) -> list:
+    """[(start, end)] (s) of the intervals where the disturbance torque d (n, 2) is non-zero."""
+    on = np.any(np.asarray(d) != 0, axis=-1).astype(np.int8)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], on, [0]])))
+    t = np.asarray(t)
+    dt = t[1] - t[0] if t.size > 1 else 0.0
+    return [(t[a], t[b - 1] + dt) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def _shade(ax, spans, events=None):
+    for a, b in spans:
+        ax.axvspan(a, b, color=PULSE_COLOR, lw=0, zorder=0)
+    for te in np.atleast_1d(events) if events is not None else ():
+        ax.axvline(te, color="gray", ls=":", lw=0.8)
 
 
 def tracking_figure(runs: dict, title: str = "", events=None):
-    """Five panels like the paper's Figure 5: x(t), x error, y(t), y error, path in the plane.
+    """Tracking errors, torques and disturbance, and the observer's disturbance-estimate error.
+
+    Panels (time on every x axis, disturbance pulses shaded): x and y Cartesian error (mm),
+    as in the paper's Figure 5 (b, d); torque u_j of each joint (N m) with the disturbance
+    torque d_j; the error of the observer's total-disturbance estimate, z3_j - f_j
+    (rad/s^2), against the exact ``f_true`` (runs without an observer, PID, are left out;
+    the row is dropped when no run has one).
 
     Parameters
     ----------
-    runs : {label: Trajectory}, e.g. {"LADRC": out1, "PID": out2}.
-    title : figure title.
-    events : optional (K,) times (s) of disturbance pulses, drawn as vertical lines.
+    runs : {label: Trajectory}, e.g. {"LADRC": out1, "PID": out2}; same time base.
+    title : figure title (name the scenario and its parameters there).
+    events : optional (K,) extra times (s) marked by dotted vertical lines.
 
     Returns
     -------
     matplotlib Figure.
     """
-    fig = plt.figure(figsize=(12, 7.5), layout="constrained")
-    gs = fig.add_gridspec(2, 3)
-    ax_x, ax_ex = fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[0, 1])
-    ax_y, ax_ey = fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[1, 1])
-    ax_p = fig.add_subplot(gs[:, 2])
-    first = _traj_np(next(iter(runs.values())))
-    t = first["t"]
-    for ax, i in ((ax_x, 0), (ax_y, 1)):
-        ax.plot(t, first["x_ref"][:, i] * 1e3, color="k", lw=2.5, alpha=0.35, label="reference")
-    ax_p.plot(first["x_ref"][:, 0] * 1e3, first["x_ref"][:, 1] * 1e3, color="k", lw=3,
-              alpha=0.3, label="reference")
-    for label, out in runs.items():
-        d = _traj_np(out)
-        c = COLORS.get(label)
-        for ax, eax, i in ((ax_x, ax_ex, 0), (ax_y, ax_ey, 1)):
-            ax.plot(d["t"], d["x"][:, i] * 1e3, color=c, lw=1, label=label)
-            eax.plot(d["t"], (d["x"][:, i] - d["x_ref"][:, i]) * 1e3, color=c, lw=1, label=label)
-        ax_p.plot(d["x"][:, 0] * 1e3, d["x"][:, 1] * 1e3, color=c, lw=1, label=label)
-    for ax, name in ((ax_x, "x (mm)"), (ax_y, "y (mm)"), (ax_ex, "x error (mm)"),
-                     (ax_ey, "y error (mm)")):
-        ax.set_ylabel(name)
-        ax.set_xlabel("t (s)")
+    data = {label: _traj_np(out) for label, out in runs.items()}
+    colors = _colors(runs)
+    observed = [label for label, d in data.items() if np.any(d["eso"] != 0)]
+    rows = 3 if observed else 2
+    fig, axes = plt.subplots(rows, 2, figsize=(11, 2.5 * rows + 0.8), sharex=True,
+                             layout="constrained")
+    first = next(iter(data.values()))
+    spans = pulse_spans(first["t"], first["d"])
+    for k, (label, d) in enumerate(data.items()):
+        e = (d["x"] - d["x_ref"]) * 1e3
+        style = dict(color=colors[label], label=label, zorder=2 + len(data) - k)  # first on top
+        for j in range(2):
+            axes[0, j].plot(d["t"], e[:, j], lw=0.9, **style)
+            axes[1, j].plot(d["t"], d["u"][:, j], lw=0.8, **style)
+            if label in observed:
+                axes[2, j].plot(d["t"], d["eso"][:, j, 2] - d["f_true"][:, j], lw=0.8, **style)
+    for j in range(2):
+        if np.any(first["d"][:, j] != 0):
+            axes[1, j].plot(first["t"], first["d"][:, j], color="k", lw=1.2, ls="--",
+                            label="disturbance torque $d_j$", zorder=10)
+    names = ("x", "y")
+    for j in range(2):
+        axes[0, j].set_ylabel(f"${names[j]} - {names[j]}_r$ (mm)")
+        axes[0, j].set_title(f"{names[j]} tracking error")
+        axes[1, j].set_ylabel(f"$u_{j + 1}$ (N m)")
+        axes[1, j].set_title(f"joint {j + 1} torque")
+        if observed:
+            axes[2, j].set_ylabel(r"$\hat z_3 - f$ (rad/s$^2$)")
+            axes[2, j].set_title(f"joint {j + 1}: observer error of the total disturbance f")
+    for ax in axes.flat:
+        _shade(ax, spans, events)
         ax.grid(alpha=0.3)
-        if events is not None:
-            for te in np.atleast_1d(events):
-                ax.axvline(te, color="gray", ls=":", lw=0.8)
-    ax_x.legend(loc="best", fontsize=8)
-    ax_ex.legend(loc="best", fontsize=8)
-    ax_p.set_aspect("equal")
-    ax_p.set_xlabel("x (mm)")
-    ax_p.set_ylabel("y (mm)")
-    ax_p.grid(alpha=0.3)
-    ax_p.legend(loc="best", fontsize=8)
-    ax_p.set_title("end-effector path")
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    handles, labels = axes[1, 0].get_legend_handles_labels()
+    for h, lab in zip(*axes[1, 1].get_legend_handles_labels(), strict=True):
+        if lab not in labels:
+            handles.append(h)
+            labels.append(lab)
+    if spans:
+        handles.append(Patch(color=PULSE_COLOR, label="disturbance pulse"))
+        labels.append("disturbance pulse")
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
     fig.suptitle(title)
     return fig
 
 
+def _log_floor(values, q: float = 2.0) -> float:
+    """A log-axis bottom from the data: half the q-th percentile of the positive values
+    (so an exactly or nearly zero error at t = 0 does not stretch the axis)."""
+    v = np.concatenate([np.ravel(x) for x in values])
+    v = v[np.isfinite(v) & (v > 0)]
+    return 0.5 * float(np.percentile(v, q)) if v.size else 1e-6
+
+
 def error_figure(runs: dict, title: str = "", events=None):
-    """Euclidean Cartesian error |x - x_ref| (mm) against time, one line per run (Figure 7)."""
+    """Euclidean Cartesian error |x - x_ref| (mm, log scale) against time, one line per run
+    (cf. the paper's Figure 7), disturbance pulses shaded."""
     fig, ax = plt.subplots(figsize=(8, 3.2), layout="constrained")
+    colors = _colors(runs)
+    errs = []
+    first = None
     for label, out in runs.items():
         d = _traj_np(out)
-        ax.plot(d["t"], np.linalg.norm(d["x"] - d["x_ref"], axis=-1) * 1e3,
-                color=COLORS.get(label), lw=1, label=label)
-    if events is not None:
-        for te in np.atleast_1d(events):
-            ax.axvline(te, color="gray", ls=":", lw=0.8)
+        first = d if first is None else first
+        err = np.linalg.norm(d["x"] - d["x_ref"], axis=-1) * 1e3
+        errs.append(err)
+        ax.plot(d["t"], err, color=colors[label], lw=1, label=label)
+    spans = pulse_spans(first["t"], first["d"])
+    _shade(ax, spans, events)
     ax.set_yscale("log")
+    ax.set_ylim(bottom=_log_floor(errs))
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("|error| (mm)")
+    ax.set_ylabel(r"$|x - x_r|$ (mm)")
     ax.grid(alpha=0.3, which="both")
-    ax.legend()
+    handles, labels = ax.get_legend_handles_labels()
+    if spans:
+        handles.append(Patch(color=PULSE_COLOR, label="disturbance pulse"))
+    ax.legend(handles=handles, fontsize=8)
     ax.set_title(title)
     return fig
 

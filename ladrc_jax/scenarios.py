@@ -126,6 +126,53 @@ def scenario(name: str = "nominal", *, plan: OctagonPlan = OctagonPlan(), seed: 
     return check_scenario(Scenario(**_base(**fields)))
 
 
+def _pair(v, scale: float = 1.0) -> str:
+    """'a / b' of a per-joint pair (one number when both are equal), scaled for display."""
+    a, b = (float(x) * scale for x in np.broadcast_to(np.asarray(v, float), (2,)))
+    return f"{a:g}" if a == b else f"{a:g} / {b:g}"
+
+
+def describe(s: Scenario) -> str:
+    """One line naming what a concrete ``Scenario`` switches on, with its values and units.
+
+    Used for ``--help`` texts and figure titles, e.g. ``"payload 1.5 kg"`` or ``"torque
+    pulses 0.5 / 0.2 N m (joint 1 / 2) for 0.3 s at t = 2, 4, 6, 8 s"``; a scenario with
+    everything off is ``"no payload, disturbance, noise, limit or friction"``.
+    """
+    parts = []
+    if float(np.asarray(s.payload)) > 0:
+        parts.append(f"payload {float(np.asarray(s.payload)):g} kg")
+    on = np.asarray(s.dist_len, float) > 0
+    if on.any():
+        amp, length = np.asarray(s.dist_amp, float)[on], np.asarray(s.dist_len, float)[on]
+        times = ", ".join(f"{t:g}" for t in np.asarray(s.dist_t, float)[on])
+        same = np.all(amp == amp[0]) and np.all(length == length[0])
+        what = (f"{_pair(amp[0])} N m (joint 1 / 2) for {length[0]:g} s" if same
+                else "of different torques and lengths")
+        parts.append(f"torque pulses {what} at t = {times} s")
+    if np.any(np.asarray(s.noise_std, float) > 0):
+        parts.append(f"sensor noise std {_pair(s.noise_std, 1e3)} mrad")
+    if np.any(np.asarray(s.quant, float) > 0):
+        parts.append(f"encoder resolution {_pair(s.quant, 1e3)} mrad")
+    if np.any(np.isfinite(np.asarray(s.u_max, float))):
+        kind = "smooth tanh" if float(np.asarray(s.smooth_sat)) > 0.5 else "hard clip"
+        parts.append(f"torque limit {_pair(s.u_max)} N m ({kind})")
+    if np.any(np.asarray(s.viscous, float) > 0):
+        parts.append(f"viscous friction {_pair(s.viscous)} N m s/rad")
+    if np.any(np.asarray(s.coulomb, float) > 0):
+        parts.append(f"Coulomb friction {_pair(s.coulomb)} N m")
+    if np.any(np.asarray(s.mass_scale, float) != 1):
+        parts.append(f"plant masses x {_pair(s.mass_scale)} (m1 / m2)")
+    if np.any(np.asarray(s.armature_scale, float) != 1):
+        parts.append(f"plant armature x {_pair(s.armature_scale)}")
+    return ", ".join(parts) or "no payload, disturbance, noise, limit or friction"
+
+
+def descriptions(plan: OctagonPlan = OctagonPlan()) -> dict:
+    """{name: ``describe(scenario(name, plan=plan))``} for every name in ``SCENARIOS``."""
+    return {name: describe(scenario(name, plan=plan)) for name in SCENARIOS}
+
+
 def check_scenario(s: Scenario) -> Scenario:
     """Validate a concrete ``Scenario``; returns it unchanged."""
     if not is_concrete(s):

@@ -25,12 +25,20 @@ def test_simulate_json_has_metric_keys():
     assert m["diverged"] is False and 0 < m["rms_error_m"] < 1e-3
 
 
-def test_simulate_reports_divergence_as_null_metrics():
+def test_simulate_reports_divergence_one_way_with_exit_3():
+    from ladrc_jax.cli import EXIT_DIVERGED
+
     r = run("simulate", "--armature", "0", "0", "--json")
-    assert r.returncode == 0
+    assert r.returncode == EXIT_DIVERGED == 3
     m = json.loads(r.stdout)
-    assert m["diverged"] is True and m["rms_error_m"] is None
-    assert "diverged" in r.stderr
+    assert m["diverged"] is True and m["rms_error_m"] is None and m["diverged_time_s"] > 0
+    assert "diverged" in r.stderr and "null" in r.stderr
+    text = run("simulate", "--armature", "0", "0")
+    assert text.returncode == 3
+    rows = dict(line.split(": ") for line in text.stdout.strip().splitlines())
+    assert {k.strip(): v for k, v in rows.items()}["rms_error_m"] == "—"
+    assert "inf" not in text.stdout and "True" not in text.stdout and "None" not in text.stdout
+    assert "true" in text.stdout
 
 
 @pytest.mark.parametrize("args,name", [
@@ -55,9 +63,12 @@ def test_help_lists_commands():
 
 
 def test_demo_writes_metrics_and_figures(tmp_path):
+    from outputs_doc import undocumented
+
     out = tmp_path / "demo"
     r = run("demo", "--out", str(out))
     assert r.returncode == 0, r.stderr
+    assert undocumented("demo", out) == []
     data = json.loads((out / "metrics.json").read_text())
     res = data["results"]
     assert set(res) == {"nominal", "payload", "corner_steps", "edge_steps"}
@@ -67,3 +78,20 @@ def test_demo_writes_metrics_and_figures(tmp_path):
     assert len(pngs) == 8 and all((out / p).stat().st_size > 10_000 for p in pngs)
     assert not list(out.glob(".*tmp"))  # nothing half-written left behind
     assert "LADRC" in r.stdout and "PID" in r.stdout
+
+
+def test_existing_output_directory_is_not_replaced_without_force(tmp_path, capsys):
+    from ladrc_jax.cli import main, prepare_out
+
+    out = tmp_path / "taken"
+    out.mkdir()
+    (out / "metrics.json").write_text("{}")
+    assert main(["demo", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "--force" in err[0]
+    assert (out / "metrics.json").read_text() == "{}"  # untouched
+    (tmp_path / "file").write_text("")
+    assert main(["analyze", "--out", str(tmp_path / "file")]) == 2
+    assert "not a directory" in capsys.readouterr().err
+    assert prepare_out(out, force=True) == out and prepare_out(out, False, resume=True) == out
+    assert prepare_out(tmp_path / "new" / "dir", force=False).is_dir()

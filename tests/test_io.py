@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from ladrc_jax.io import atomic_write, json_safe, write_json
+from ladrc_jax.io import atomic_write, json_safe, text_value, write_json
 
 
 def test_write_json_is_strict_and_atomic(tmp_path):
@@ -28,3 +28,12 @@ def test_json_safe_converts_numpy():
     import numpy as np
 
     assert json_safe({"a": np.array([1.0, np.inf])}) == {"a": [1.0, None]}
+
+
+def test_text_value_follows_the_json_convention():
+    import numpy as np
+
+    for v in (True, False, None, math.inf, math.nan, np.bool_(True), np.float32(np.inf)):
+        expected = {True: "true", False: "false"}.get(json_safe(v), "—")
+        assert text_value(v) == expected, v
+    assert text_value(0.12345, ".2f") == "0.12" and text_value("pid") == "pid"

@@ -72,3 +72,15 @@ def test_bad_scenarios_are_refused(kw, pattern):
         lj.scenario("octagon")
     with pytest.raises(ValueError, match="unknown field"):
         lj.scenario("nominal", mass=1.0)
+
+
+def test_describe_names_what_each_scenario_switches_on():
+    text = sc.descriptions()
+    assert set(text) == set(lj.SCENARIOS) and len(set(text.values())) == len(text)
+    assert text["payload"] == "payload 1.5 kg"
+    assert lj.describe_scenario(lj.scenario("payload", payload=0.75)) == "payload 0.75 kg"
+    times = ", ".join(f"{t:g}" for t in lj.OctagonPlan().corner_times()[[1, 3, 5, 7]])
+    assert f"at t = {times} s" in text["corner_steps"] and "0.3 s" in text["corner_steps"]
+    assert "3 / 1 N m" in text["saturated"] and "0.2 mrad" in text["noisy"]
+    assert lj.describe_scenario(lj.scenario("nominal", u_max=(2.0, 2.0), smooth_sat=1.0)) \
+        == "torque limit 2 N m (smooth tanh)"

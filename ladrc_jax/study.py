@@ -1,0 +1,156 @@
+"""The paper's simulation study in one call: Table 1 LADRC and PID in its four scenarios.
+
+``paper_study()`` returns the metrics table as data and the figures as matplotlib Figures;
+``ladrc-jax demo`` is this function plus writing ``metrics.json`` and the PNGs. The paper's
+figures it corresponds to: Figure 5 (the 1.5 kg payload), Figure 6 (tracking with the
+disturbance pulses at the corners (a, c) and at the edges (b, d)) and Figure 7 (the tracking
+errors of the same runs).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from ladrc_jax import scenarios as sc
+from ladrc_jax.io import text_value
+from ladrc_jax.metrics import tracking_metrics
+from ladrc_jax.params import ArmParams, paper_gains
+from ladrc_jax.planner import OctagonPlan, octagon_reference
+from ladrc_jax.rollout import simulate
+
+DEMO_SCENARIOS = ("nominal", "payload", "corner_steps", "edge_steps")
+# the paper's figure each scenario's tracking / error figure corresponds to
+PAPER_FIGURES = {
+    "payload": ("Fig. 5", None),
+    "corner_steps": ("Fig. 6 (a, c)", "Fig. 7 (a, c)"),
+    "edge_steps": ("Fig. 6 (b, d)", "Fig. 7 (b, d)"),
+}
+TABLE_COLUMNS = (
+    ("rms (mm)", "rms_error_m", 1e3),
+    ("max (mm)", "max_error_m", 1e3),
+    ("rms x", "rms_x_m", 1e3),
+    ("rms y", "rms_y_m", 1e3),
+    ("rms u (Nm)", "rms_torque_Nm", 1.0),
+)
+
+
+class Study(NamedTuple):
+    """Result of ``paper_study``.
+
+    Attributes
+    ----------
+    results : {scenario: {controller: metrics}}, the metrics of ``tracking_metrics``
+        (SI units; a diverged run has ``inf`` error metrics and ``diverged`` True).
+    figures : {file name: matplotlib Figure}: ``tracking_<scenario>.png`` and
+        ``error_<scenario>.png`` per scenario ({} with ``figures=False``).
+    config : the settings of the study (gains, dt, integrator, eso, arm, plan,
+        scenario descriptions, wall time in s).
+    """
+
+    results: dict
+    figures: dict
+    config: dict
+
+
+def paper_study(
+    arm: ArmParams | None = None,
+    controllers: dict | None = None,
+    *,
+    plan: OctagonPlan = OctagonPlan(),
+    dt: float = 1e-3,
+    integrator: str = "rk4",
+    eso: str = "zoh",
+    scenarios=DEMO_SCENARIOS,
+    figures: bool = True,
+    progress: bool = False,
+) -> Study:
+    """Simulate each controller in each scenario; the metrics table and its figures.
+
+    Parameters
+    ----------
+    arm : the arm (default ``ArmParams()``).
+    controllers : {label: gains} (default Table 1: {"LADRC": ..., "PID": ...}).
+    plan : the octagon's geometry and timing (the pulse times follow it).
+    dt : control period (s).  integrator, eso : as in ``simulate``.
+    scenarios : names from ``SCENARIOS``.
+    figures : also draw the figures (matplotlib).
+    progress : a progress bar on stderr (tqdm).
+
+    Returns
+    -------
+    Study(results, figures, config).
+    """
+    t0 = time.perf_counter()
+    arm = ArmParams() if arm is None else arm
+    if controllers is None:
+        lad, pid = paper_gains("simulation")
+        controllers = {"LADRC": lad, "PID": pid}
+    ref = octagon_reference(arm, dt=dt, plan=plan)
+    names = tuple(scenarios)
+    if progress:
+        from tqdm import tqdm
+
+        names = tqdm(names, desc="study", unit="scenario", file=sys.stderr, disable=None)
+    results, figs, described = {}, {}, {}
+    for name in names:
+        scen = sc.scenario(name, plan=plan)
+        described[name] = sc.describe(scen)
+        runs = {
+            label: simulate(arm, g, ref, scen, dt=dt, integrator=integrator, eso=eso)
+            for label, g in controllers.items()
+        }
+        results[name] = {label: tracking_metrics(out) for label, out in runs.items()}
+        if figures:
+            figs.update(_figures(name, described[name], runs, dt, integrator, eso))
+    config = {
+        "gains": {label: g._asdict() for label, g in controllers.items()},
+        "dt": dt,
+        "integrator": integrator,
+        "eso": eso,
+        "arm": arm._asdict(),
+        "plan": plan._asdict(),
+        "scenarios": described,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    return Study(results, figs, config)
+
+
+def _figures(name, described, runs, dt, integrator, eso) -> dict:
+    from ladrc_jax.plots import error_figure, tracking_figure
+
+    who = " vs ".join(runs)
+    setting = f"{integrator.upper()} plant, {eso} observer, T = {dt * 1e3:g} ms"
+    cf_track, cf_err = (
+        f" (cf. the paper's {c})" if c else "" for c in PAPER_FIGURES.get(name, (None, None))
+    )
+    head = f"scenario {name}: {described}"
+    return {
+        f"tracking_{name}.png": tracking_figure(runs, f"{head}{cf_track}\n{who}, {setting}"),
+        f"error_{name}.png": error_figure(runs, f"{head}{cf_err}\nCartesian error, {who}"),
+    }
+
+
+def study_table(results: dict) -> str:
+    """The metrics of ``Study.results`` as a text table (mm, N m; ``—`` for the metrics of
+    a diverged run, ``true`` / ``false`` in the diverged column)."""
+    head = (
+        f"{'scenario':<14}{'controller':<11}"
+        + "".join(f"{c:>11}" for c, _, _ in TABLE_COLUMNS)
+        + "  diverged"
+    )
+    lines = [head, "-" * len(head)]
+    for scen, by_ctrl in results.items():
+        for ctrl, m in by_ctrl.items():
+            cells = "".join(
+                f"{text_value(_scaled(m[key], k), '.4f'):>11}" for _, key, k in TABLE_COLUMNS
+            )
+            lines.append(f"{scen:<14}{ctrl:<11}{cells}  {text_value(m['diverged'])}")
+    return "\n".join(lines)
+
+
+def _scaled(v, k):
+    return None if v is None or not np.isfinite(v) else v * k
