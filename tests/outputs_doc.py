@@ -1,12 +1,14 @@
 """docs/outputs.md as data, to check that every file and key a command writes is documented.
 
 The page has a section ``## `ladrc-jax COMMAND` `` per command and, in it, a section
-``### `FILE` `` per file it writes (``stdout`` for what ``--json`` prints). A file's keys are
-the first cells, in backquotes, of the tables in its section; a table whose first header
-cell is ``key under `PREFIX` `` lists keys relative to PREFIX. In a key, ``<name>`` stands
-for any one segment (a scenario, a joint, a field), ``[]`` for the elements of a list, and
-``.`` separates the levels of nested JSON objects; in a file name ``<name>`` stands for any
-text. CSV files list their columns, NPZ files their arrays, the same way.
+``### `FILE` `` per file it writes (``stdout`` for what ``--json`` prints). A file's keys
+are the backquoted names in the first cells of the tables in its section; a table whose
+first header cell is ``key under `PREFIX` `` lists keys relative to PREFIX; a line ``Keys
+as in `FILE` `` (optionally ``under `PREFIX` ``) takes those of another file of the
+command. In a key, ``<name>`` stands for any one segment (a scenario, a joint, a field),
+``[]`` for the elements of a list, and ``.`` separates the levels of nested JSON objects;
+in a file name ``<name>`` stands for any text. CSV files list their columns, NPZ files
+their arrays, the same way.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ DOC = Path(__file__).resolve().parent.parent / "docs" / "outputs.md"
 _CMD = re.compile(r"^## `ladrc-jax (\w+)`")
 _FILE = re.compile(r"^### `([^`]+)`")
 _UNDER = re.compile(r"key under `([^`]+)`")
+_SAME = re.compile(r"^Keys as in `([^`]+)`(?: under `([^`]+)`)?")
 
 
 def documented(text: str | None = None) -> dict:
@@ -47,9 +50,12 @@ def documented(text: str | None = None) -> dict:
             if first == "key" or (m := _UNDER.search(first)):
                 prefix = "" if first == "key" else m.group(1) + "."
                 continue
-            key = re.fullmatch(r"`([^`]+)`", first)
-            if key:
-                out[cmd][fname].append(prefix + key.group(1))
+            out[cmd][fname] += [prefix + k for k in re.findall(r"`([^`]+)`", first)]
+        elif cmd and fname and (m := _SAME.match(line)):
+            under = m.group(2) + "." if m.group(2) else ""
+            out[cmd][fname] += [
+                k[len(under) :] for k in out[cmd][m.group(1)] if k.startswith(under)
+            ]
     return out
 
 
@@ -63,8 +69,9 @@ def matches(pattern: str, key: str, file: bool = False) -> bool:
 
 
 def flatten(obj, prefix: str = "") -> set:
-    """Dotted key paths of the leaves of nested JSON; lists of objects as ``key[]``."""
-    if isinstance(obj, dict) and obj:
+    """Dotted key paths of the leaves of nested JSON; lists of objects as ``key[]``. An
+    empty object has no keys (a key pattern ``a.<name>`` covers an empty ``a``)."""
+    if isinstance(obj, dict):
         keys: set = set()
         for k, v in obj.items():
             keys |= flatten(v, f"{prefix}.{k}" if prefix else str(k))

@@ -22,6 +22,9 @@ def test_simulate_json_has_metric_keys():
     assert r.returncode == 0, r.stderr
     m = json.loads(r.stdout)
     assert set(lj.METRIC_KEYS) <= set(m)
+    from outputs_doc import undocumented
+
+    assert undocumented("simulate", stdout=r.stdout) == []
     assert m["diverged"] is False and 0 < m["rms_error_m"] < 1e-3
 
 

@@ -74,10 +74,21 @@ def test_figures_are_written(default_run):
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
 
 
+def test_every_file_and_key_written_is_documented(default_run):
+    from outputs_doc import undocumented
+
+    out, _, _ = default_run
+    assert undocumented("analyze", out) == []
+
+
 def test_json_flag_prints_the_report(tmp_path, capsys):
+    from outputs_doc import undocumented
+
     out = tmp_path / "j"
     assert main(["analyze", *SMALL, "--controller", "pid", "--json", "--out", str(out)]) == 0
-    printed = json.loads(capsys.readouterr().out)
+    stdout = capsys.readouterr().out
+    assert undocumented("analyze", out, stdout) == []  # PID gains and a null eso too
+    printed = json.loads(stdout)
     assert printed == json.loads((out / "margins.json").read_text())
     assert printed["config"]["controller"] == "pid" and printed["config"]["eso"] is None
     assert printed["gains"]["kp"] == [300.0, 150.0]
