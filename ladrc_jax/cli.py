@@ -4,7 +4,9 @@ Exit status: 0 success, 2 bad arguments (one-line message naming the argument), 
 simulation diverged (``simulate``: its metrics are then null and ``diverged`` true), 1 other
 failure. A command that writes files refuses an existing, non-empty ``--out`` directory
 unless ``--force`` is given (exit 2). Every file and key written is listed in
-docs/outputs.md. Other packages add subcommands through the entry-point group
+docs/outputs.md. With the environment variable ``LADRC_JAX_QUICK=1`` every command runs with
+short settings (fewer iterations and points, a shorter path): a smoke test of an
+installation, not results. Other packages add subcommands through the entry-point group
 ``ladrc_jax.commands``: each entry point is a function ``register(subparsers)`` that adds a
 parser and sets ``func=callable(args) -> int`` as its default.
 """
@@ -14,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
 import textwrap
@@ -23,6 +26,9 @@ from pathlib import Path
 import numpy as np
 
 EXIT_DIVERGED = 3
+# set to 1: every command runs with short settings (a smoke test of an installation);
+# each parser's ``quick`` default shortens its own arguments
+QUICK_ENV = "LADRC_JAX_QUICK"
 PAPER_TABLES = ("simulation", "experiment")
 LADRC_KEYS, PID_KEYS = ("wc", "wo", "b0"), ("kp", "ki", "kd")
 
@@ -243,7 +249,13 @@ def _add_analyze(sub) -> None:
                    " largest theta2 the default octagon reference visits, 0 included)")
     out_options(p, "analyze_out")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.set_defaults(func=run_analyze)
+    p.set_defaults(func=run_analyze, quick=_quick_analyze)
+
+
+def _quick_analyze(args) -> None:
+    """LADRC_JAX_QUICK: three elbow angles x the first and last payload."""
+    args.theta2 = (args.theta2 or [0.5, 1.45, 2.2])[:3]
+    args.payload = sorted({args.payload[0], args.payload[-1]})
 
 
 def build_parser() -> Parser:
@@ -523,6 +535,8 @@ def _run_analyze(args) -> int:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if os.environ.get(QUICK_ENV, "0") not in ("", "0") and getattr(args, "quick", None):
+        args.quick(args)
     try:
         return int(args.func(args) or 0)
     except (UsageError, ValueError) as exc:

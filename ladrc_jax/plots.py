@@ -59,7 +59,7 @@ def tracking_figure(runs: dict, title: str = "", events=None):
     colors = _colors(runs)
     observed = [label for label, d in data.items() if np.any(d["eso"] != 0)]
     rows = 3 if observed else 2
-    fig, axes = plt.subplots(rows, 2, figsize=(11, 2.5 * rows + 0.8), sharex=True,
+    fig, axes = plt.subplots(rows, 2, figsize=(10, 2.3 * rows + 0.8), sharex=True,
                              layout="constrained")
     first = next(iter(data.values()))
     spans = pulse_spans(first["t"], first["d"])
@@ -113,7 +113,7 @@ def _log_floor(values, q: float = 2.0) -> float:
 def error_figure(runs: dict, title: str = "", events=None):
     """Euclidean Cartesian error |x - x_ref| (mm, log scale) against time, one line per run
     (cf. the paper's Figure 7), disturbance pulses shaded."""
-    fig, ax = plt.subplots(figsize=(8, 3.2), layout="constrained")
+    fig, ax = plt.subplots(figsize=(10, 3.4), layout="constrained")
     colors = _colors(runs)
     errs = []
     first = None

@@ -129,8 +129,8 @@ def _figures(name, described, runs, dt, integrator, eso) -> dict:
     )
     head = f"scenario {name}: {described}"
     return {
-        f"tracking_{name}.png": tracking_figure(runs, f"{head}{cf_track}\n{who}, {setting}"),
-        f"error_{name}.png": error_figure(runs, f"{head}{cf_err}\nCartesian error, {who}"),
+        f"tracking_{name}.png": tracking_figure(runs, f"{head}\n{who}, {setting}{cf_track}"),
+        f"error_{name}.png": error_figure(runs, f"{head}\nCartesian error, {who}{cf_err}"),
     }
 
 

@@ -38,6 +38,8 @@ from pathlib import Path
 import numpy as np
 
 SLOPE_MIN_POINTS = 3
+DEFAULT_GRID = ("wo=50:1500:64", "wc=5:200:64")
+QUICK_POINTS = 3  # LADRC_JAX_QUICK: values per axis
 # a rollout "lost the reference" when it diverged (joint error > pi) or its Cartesian error
 # exceeded half the octagon's circumradius; stable rollouts stay below ~10 mm
 LOST_ERROR_M = 0.05
@@ -45,20 +47,29 @@ LOST_ERROR_M = 0.05
 
 def register(subparsers) -> None:
     """Add the `sweep` parser to the ladrc-jax command line."""
-    from ladrc_jax.cli import positive_float
+    from ladrc_jax.cli import ESO_HELP, choices_epilog, out_options, positive_float, scenario_epilog
     from ladrc_jax.observer import ESO_METHODS
     from ladrc_jax.rollout import INTEGRATORS
     from ladrc_jax.scenarios import SCENARIOS
+    from tuning.sweep import AXES
+    from tuning.sweep_axes import axis_help
 
     p = subparsers.add_parser(
         "sweep", help="vectorised grid sweep: errors, theorem bounds, stability region",
         description="Sweep gains / scenario fields over a grid, check Theorems 1-2 and the"
-        " predicted stability boundary; write arrays (npz, csv), summary.json and figures.")
+        " predicted stability boundary; write arrays (npz, csv), summary.json and figures"
+        " (docs/outputs.md). A check outside a theorem's assumptions (b0 != b, noise, a torque"
+        " limit, pulses, an Euler observer, wo T > 0.6, float32) is printed as such.",
+        epilog=choices_epilog("grid axes (--grid NAME=LO:HI:N, log-spaced for wc, wo, b0 and"
+                              " their per-joint forms, linear otherwise; or NAME=V1,V2,...)",
+                              {a: axis_help(a) for a in AXES}) + "\n\n" + scenario_epilog())
     p.add_argument("--grid", action="append", metavar="NAME=LO:HI:N", default=None,
-                   help="an axis (repeatable); default wo=50:1500:64 and wc=5:200:64")
+                   help="an axis (repeatable; names listed below; lin: or log: before LO"
+                   f" chooses the spacing) (default: {' and '.join(DEFAULT_GRID)})")
     p.add_argument("--list", action="store_true", help="zip the axes instead of a grid")
-    p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
-    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help="observer discretisation")
+    p.add_argument("--scenario", choices=SCENARIOS, default="nominal", metavar="NAME",
+                   help="base scenario, one of: " + ", ".join(SCENARIOS) + " (listed below)")
+    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help=ESO_HELP)
     p.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="plant integrator")
     p.add_argument("--dt", type=positive_float, default=None,
                    help="control period (s); default 0.001")
@@ -77,10 +88,26 @@ def register(subparsers) -> None:
     p.add_argument("--float64", action="store_true",
                    help="compute in float64 (recommended for the theorem checks: float32"
                    " round-off of q, ~2e-7 rad, acts like measurement noise on the observer)")
-    p.add_argument("--out", type=Path, default=Path("sweep_out"), help="output directory")
+    out_options(p, "sweep_out")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-figures", action="store_true", help="write arrays only")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, quick=quick)
+
+
+def _quick_axis(spec: str) -> str:
+    """An axis spec cut to at most ``QUICK_POINTS`` values (left as is if malformed)."""
+    name, _, rhs = spec.partition("=")
+    if "," in rhs:
+        return f"{name}={','.join(rhs.split(',')[:QUICK_POINTS])}"
+    head, _, n = rhs.rpartition(":")
+    return f"{name}={head}:{min(int(n), QUICK_POINTS)}" if head and n.isdigit() else spec
+
+
+def quick(args) -> None:
+    """LADRC_JAX_QUICK: at most 3 values per axis, a 2.7 s octagon, 2 Jacobian samples."""
+    args.grid = [_quick_axis(s) for s in (args.grid or DEFAULT_GRID)]
+    args.segment_time = args.segment_time or 0.3
+    args.jacobian_samples = min(args.jacobian_samples, 2)
 
 
 def _nonneg(text: str) -> float:
@@ -171,6 +198,7 @@ def observer_slopes(result, wo_axis: str, idx: tuple) -> dict:
 
 def summarise(result) -> dict:
     """Checks of a sweep: Theorem 1, monotonicity and its attribution, slopes, stability."""
+    from tuning.assumptions import outside_assumptions
     from tuning.sweep import attribute, boundary_agreement, theorem1_check
 
     r = _squeeze(result)
@@ -179,6 +207,7 @@ def summarise(result) -> dict:
     out["diverged_fraction"] = float(np.mean(d["diverged"] > 0.5))
     t1 = theorem1_check(r)
     out["theorem1"] = {k: np.asarray(v).tolist() for k, v in t1.items()}
+    out["outside_assumptions"] = outside_assumptions(r)
     wo, wc = _wo_name(r.dims), _wc_name(r.dims)
     mono = {}
     for name in (wo, wc):
@@ -231,43 +260,63 @@ def heatmap_figure(result):
     x, y = r.coords[xa], r.coords[ya]
     rms = np.asarray(r.data["rms_error_m"][sel], float) * 1e3
     div = r.data["diverged"][sel] > 0.5
-    fig, ax = plt.subplots(figsize=(7.5, 6), layout="constrained")
-    Z = np.where(div | ~np.isfinite(rms), np.nan, np.log10(np.maximum(rms, 1e-12)))
+    from matplotlib.colors import LogNorm
+    from matplotlib.patches import Patch
+
+    from tuning.sweep_axes import axis_label
+
+    fig, ax = plt.subplots(figsize=(7.5, 6.4), layout="constrained")
+    Z = np.where(div | ~np.isfinite(rms), np.nan, np.maximum(rms, 1e-12))
     cmap = plt.get_cmap("viridis").with_extremes(bad="0.75")
-    mesh = ax.pcolormesh(x, y, Z, shading="nearest", cmap=cmap)
-    fig.colorbar(mesh, ax=ax, label="log10 RMS Cartesian error (mm); grey: diverged")
+    mesh = ax.pcolormesh(x, y, Z, shading="nearest", cmap=cmap,
+                         norm=LogNorm() if np.any(np.isfinite(Z)) else None)
+    fig.colorbar(mesh, ax=ax, label="RMS Cartesian error (mm)")
     rho = np.max(r.data["rho_linear"][sel], axis=-1)
-    handles = []
+    handles = [Patch(color="0.75", label="diverged")] if np.any(div) else []
     if np.nanmin(rho) < 1 < np.nanmax(rho):
         ax.contour(x, y, rho, levels=[1.0], colors="w", linestyles="--", linewidths=1.5)
-        handles.append(Line2D([], [], color="w", ls="--", label="linear loop rho = 1"))
+        handles.append(Line2D([], [], color="w", ls="--",
+                              label=r"linear loop: spectral radius $\rho = 1$"))
     rl = r.data["rho_loop"][sel]
     if np.all(np.isfinite(rl)) and np.min(rl) < 1 < np.max(rl):
         ax.contour(x, y, rl, levels=[1.0], colors="r", linewidths=1.5)
-        handles.append(Line2D([], [], color="r", label="step Jacobian rho = 1"))
+        handles.append(Line2D([], [], color="r", label=r"nonlinear step Jacobian: $\rho = 1$"))
     for a, name in ((ax.set_xscale, xa), (ax.set_yscale, ya)):
         from tuning.sweep import axis_spacing
 
         if axis_spacing(name) == "log":
             a("log")
-    ax.set_xlabel(xa)
-    ax.set_ylabel(ya)
-    if handles:
-        leg = ax.legend(handles=handles, loc="lower right", fontsize=8, facecolor="0.3")
-        for t in leg.get_texts():
-            t.set_color("w")
+    ax.set_xlabel(axis_label(xa))
+    ax.set_ylabel(axis_label(ya))
+    if handles:  # below the axes: inside it would hide cells
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8,
+                   facecolor="0.45", labelcolor="w")
     fixed = [f"{d}={result.coords[d][0]:.4g}" for d in result.dims
              if d != "point" and len(result.coords[d]) == 1]
-    at = ", ".join([f"{d}={r.coords[d][i]:.4g}" for d, i in zip(r.dims[2:], extra, strict=True)]
-                   + fixed)
-    ax.set_title(f"RMS error, eso={r.attrs.get('eso')}, scenario={r.attrs.get('scenario')}"
-                 + (f" ({at})" if at else ""))
+    at = _math_at(", ".join([f"{d}={r.coords[d][i]:.4g}"
+                             for d, i in zip(r.dims[2:], extra, strict=True)] + fixed))
+    ax.set_title(f"RMS error, {r.attrs.get('eso')} observer, scenario {r.attrs.get('scenario')}"
+                 + (f"\n({at})" if at else ""))
     return fig
+
+
+def _math_at(label: str) -> str:
+    """``"wc=32.6"`` as ``"$\\omega_c$ = 32.6"`` (a figure's fixed-axis note)."""
+    from tuning.sweep_axes import AXES_TABLE
+
+    parts = []
+    for item in filter(None, label.split(", ")):
+        name, _, value = item.partition("=")
+        sym = AXES_TABLE[name][1] if name in AXES_TABLE else rf"\mathrm{{{name}}}"
+        parts.append(f"${sym}$ = {value}")
+    return ", ".join(parts)
 
 
 def observer_figure(result):
     """Measured steady observer errors vs wo (log-log) with the Theorem 1 bound."""
     import matplotlib.pyplot as plt
+
+    from tuning.assumptions import outside_assumptions
 
     r = _squeeze(result)
     wo = _wo_name(r.dims)
@@ -277,18 +326,22 @@ def observer_figure(result):
     ok = r.data["diverged"][idx] < 0.5
     slopes = observer_slopes(r, wo, idx)["slopes"]
     fig, axes = plt.subplots(1, 3, figsize=(13, 4), layout="constrained")
-    units = ("rad", "rad/s", "rad/s^2")
+    units = ("rad", "rad/s", "rad/s$^2$")
     for i, ax in enumerate(axes):
         for j, c in ((0, "tab:blue"), (1, "tab:red")):
             ax.loglog(x[ok, j], err[ok, j, i], "o-", ms=3, color=c,
                       label=f"joint {j + 1} measured (slope {slopes[j][i]:.2f})")
-            ax.loglog(x[ok, j], sig[ok, j, i], "--", color=c, label=f"joint {j + 1} bound (38)")
-        ax.set_xlabel("wo (rad/s)")
-        ax.set_ylabel(f"max |xi~{i + 1}| ({units[i]})")
-        ax.set_title(f"i = {i + 1} (eq. 38: O(wo^-{3 - i}))")
+            ax.loglog(x[ok, j], sig[ok, j, i], "--", color=c,
+                      label=rf"joint {j + 1} bound $\sigma_{i + 1}$ (38)")
+        ax.set_xlabel(r"$\omega_o$ (rad/s)")
+        ax.set_ylabel(rf"max $|\tilde\xi_{i + 1}|$ ({units[i]}), $t \geq T_1$")
+        ax.set_title(rf"$i = {i + 1}$ (eq. 38: $O(\omega_o^{{-{3 - i}}})$)")
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
-    fig.suptitle(f"Theorem 1: steady observer error vs wo ({label})")
+    outside = outside_assumptions(r)
+    note = (f"\noutside its assumptions: {'; '.join(o.split(' (')[0] for o in outside)}"
+            if outside else "")
+    fig.suptitle(rf"Theorem 1: steady observer error vs $\omega_o$ ({_math_at(label)}){note}")
     return fig
 
 
@@ -301,7 +354,7 @@ def tracking_figure(result):
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
     if "wo_wc" in r.dims:
         k = r.dims.index("wo_wc")
-        lines = [(i, f"wo/wc={v:g}") for i, v in enumerate(r.coords["wo_wc"])]
+        lines = [(i, rf"$\omega_o/\omega_c$ = {v:g}") for i, v in enumerate(r.coords["wo_wc"])]
     else:
         lines = [(None, "")]
     colors = plt.get_cmap("viridis")(np.linspace(0, 0.9, len(lines)))
@@ -320,16 +373,16 @@ def tracking_figure(result):
             e = r.data["track_err_max"][idx][:, j, 0]
             ax.loglog(x[ok], e[ok], "o-", ms=3, color=col, label=f"measured {label}")
             ax.loglog(x[ok], r.data["lambda_paper"][idx][ok, j, 0], ":", color=col,
-                      label=f"eq. (55) lambda_1 {label}")
+                      label=rf"eq. (55) $\lambda_1$ {label}")
             ax.loglog(x[ok], r.data["lambda_steady"][idx][ok, j, 0], "--", color=col,
                       label=f"from (46) {label}")
     for j, ax in enumerate(axes):
-        ax.set_xlabel("wc (rad/s)")
-        ax.set_ylabel(f"max |e1| joint {j + 1} (rad), t >= T1")
+        ax.set_xlabel(r"$\omega_c$ (rad/s)")
+        ax.set_ylabel(rf"max $|e_1|$, joint {j + 1} (rad), $t \geq T_1$")
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=6)
-    fig.suptitle("Theorem 2: tracking error vs wc" + ("" if lines[0][0] is not None
-                                                        else f" ({label})"))
+    fig.suptitle(r"Theorem 2: tracking error vs $\omega_c$" + (
+        "" if lines[0][0] is not None else f" ({_math_at(label)})"))
     return fig
 
 
@@ -338,7 +391,7 @@ def tracking_figure(result):
 
 
 def run(args) -> int:
-    from ladrc_jax.cli import UsageError
+    from ladrc_jax.cli import UsageError, prepare_out
 
     if args.float64:
         import jax
@@ -348,7 +401,8 @@ def run(args) -> int:
     from ladrc_jax.io import json_safe, save_figure, write_json
     from tuning import sweep as sw
 
-    specs = args.grid or ["wo=50:1500:64", "wc=5:200:64"]
+    out = prepare_out(args.out, args.force)
+    specs = args.grid or list(DEFAULT_GRID)
     try:
         axes = [sw.parse_axis(s) for s in specs]
     except ValueError as exc:
@@ -371,7 +425,6 @@ def run(args) -> int:
     wall = time.perf_counter() - t0
     result.attrs["wall_time_s"] = wall
     result.attrs["grid"] = specs
-    out = args.out
     sw.save_npz(result, out / "sweep.npz")
     sw.save_csv(result, out / "sweep.csv")
     summary = summarise(result)
@@ -404,11 +457,22 @@ def run(args) -> int:
     return 0
 
 
+def outside_lines(reasons: list) -> list:
+    """Text lines saying that the sweep lies outside the theorems' assumptions, and how."""
+    if not reasons:
+        return []
+    return (["outside the assumptions of Theorems 1-2, so their bounds may fail without"
+             " contradicting them:"] + [f"  - {r}" for r in reasons])
+
+
 def _text(s: dict, out: Path) -> str:
     lines = [f"sweep over {' x '.join(s['dims'])} = {s['shape']} points"
              f" in {s['wall_time_s']:.1f} s; diverged {100 * s['diverged_fraction']:.1f} %"]
     t1 = s["theorem1"]
-    lines.append(f"Theorem 1: all six observer errors below sigma_i at "
+    lines += outside_lines(s["outside_assumptions"])
+    theorem = "Theorem 1" + (" (outside its assumptions, see above)"
+                             if s["outside_assumptions"] else "")
+    lines.append(f"{theorem}: all six observer errors below sigma_i at "
                  f"{100 * t1['all_below_fraction']:.1f} % of stable points;"
                  f" max err/sigma (joint x i) = {np.round(t1['max_ratio'], 3).tolist()}")
     for name, m in s["monotonicity"].items():

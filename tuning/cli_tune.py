@@ -37,7 +37,7 @@ def _int_type(lo: int):
 
 def register(subparsers) -> None:
     """Add the `tune` parser to the ladrc-jax command line."""
-    from ladrc_jax.cli import nonneg_float, positive_float
+    from ladrc_jax.cli import ESO_HELP, nonneg_float, out_options, positive_float, scenario_epilog
     from ladrc_jax.observer import ESO_METHODS
     from ladrc_jax.rollout import INTEGRATORS
     from tuning.objective import DEFAULT_SCENARIOS, TUNING_PLAN
@@ -46,10 +46,14 @@ def register(subparsers) -> None:
         "tune", help="gradient-based tuning of LADRC / PID gains",
         description="Tune controller gains by gradient descent (optax) on a differentiable"
         " objective over a scenario set, compare with random or grid search at an equal"
-        " rollout budget, and write DIR/report.json with figures.")
-    p.add_argument("--controller", choices=("ladrc", "pid"), default="ladrc")
+        " rollout budget, and write DIR/report.json, DIR/checkpoint.npz and figures"
+        " (docs/outputs.md). Every rollout of the set carries 0.1 mrad sensor noise.",
+        epilog=scenario_epilog())
+    p.add_argument("--controller", choices=("ladrc", "pid"), default="ladrc",
+                   help="tune LADRC (wc, wo, b0) or PID (kp, ki, kd)")
     p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), metavar="SPEC",
-                   help="scenario set: NAME or NAME@PAYLOAD_KG (default: %(default)s)")
+                   help="scenario set: NAME or NAME@PAYLOAD_KG, NAME listed below (default:"
+                   " %(default)s)")
     p.add_argument("--iterations", type=_int_type(1), default=200,
                    help="optimiser iterations (default: %(default)s)")
     p.add_argument("--lr", type=positive_float, default=0.05,
@@ -102,15 +106,26 @@ def register(subparsers) -> None:
                    " %(default)s; the paper's plan uses 1)")
     p.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="plant integrator")
     p.add_argument("--eso", choices=ESO_METHODS, default="zoh",
-                   help="observer discretisation (sets the stability limit too)")
+                   help=ESO_HELP + "; it sets the stability limit too")
     p.add_argument("--armature", type=nonneg_float, nargs=2, metavar=("J1", "J2"),
-                   default=None, help="reflected actuator inertia (kg m^2); 0 0 is the bare arm")
+                   default=None, help="reflected actuator inertia (kg m^2); 0 0 is the bare arm"
+                   " (default: the armature that makes b = Table 1's b0 at theta2 = 90 deg)")
     p.add_argument("--checkpoint-every", type=_int_type(1), default=10, metavar="N",
                    help="save the run state every N iterations (default: %(default)s)")
-    p.add_argument("--out", type=Path, default=Path("tune_out"), help="output directory")
-    p.add_argument("--resume", action="store_true", help=f"continue from DIR/{CHECKPOINT}")
+    out_options(p, "tune_out")
+    p.add_argument("--resume", action="store_true",
+                   help=f"continue from DIR/{CHECKPOINT} (in the existing --out)")
     p.add_argument("--json", action="store_true", help="print report.json to stdout")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, quick=quick)
+
+
+def quick(args) -> None:
+    """LADRC_JAX_QUICK: a 1.1 s path, 2 iterations, a 4-design front, Euler plant."""
+    args.approach_time, args.segment_time = 0.3, 0.1
+    args.iterations = min(args.iterations, 2)
+    args.pareto_iterations = 1 if args.pareto else args.pareto_iterations
+    args.front_designs = min(args.front_designs, 4)
+    args.integrator = "euler"
 
 
 def _gains_text(param, gains) -> str:
@@ -148,7 +163,7 @@ def run(args) -> int:
     from tqdm import tqdm
 
     import ladrc_jax as lj
-    from ladrc_jax.cli import UsageError
+    from ladrc_jax.cli import UsageError, prepare_out
     from tuning import report as rp
     from tuning.baselines import grid_search, random_search
     from tuning.constraints import ConstraintError, Constraints
@@ -162,8 +177,7 @@ def run(args) -> int:
     ckpt = out / CHECKPOINT
     if args.resume and not ckpt.exists():
         raise UsageError(f"argument --resume: no checkpoint {str(ckpt)!r} to resume from")
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"argument --out: {str(out)!r} exists and is not a directory")
+    prepare_out(out, args.force, resume=args.resume)
     arm = lj.ArmParams()
     if args.armature is not None:
         arm = arm._replace(armature=tuple(args.armature))

@@ -5,8 +5,9 @@ Figures (PNG, written atomically by ``ladrc_jax.io.save_figure``):
 - ``objective.png``: objective against cumulative rollouts (bottom axis) and iterations
   (top axis), with the search baseline's best-so-far on the same rollout axis;
 - ``gains.png``: every gain against iteration, one panel per field, both joints;
-- ``tracking.png``: Cartesian tracking with the initial and the tuned gains (the scenario
-  whose initial objective is the largest);
+- ``tracking.png``: tracking errors, torques and the observer's error (``ladrc_jax.plots``)
+  with the initial and the tuned gains in the scenario whose initial objective is the
+  largest, its payload and sensor noise named in the title;
 - ``pareto.png``: the tracking-vs-effort front, when one was computed.
 """
 
@@ -77,12 +78,15 @@ def gains_figure(history, title: str = ""):
 def tracking_figure(objective, initial, final, scenario_index: int, title: str = ""):
     """Tracking before/after on one scenario of ``objective`` (``ladrc_jax.plots``)."""
     from ladrc_jax.plots import tracking_figure as tf
+    from ladrc_jax.scenarios import describe
 
     s = objective.scenario(scenario_index)
     runs = {"initial": objective.simulate(initial, scenario_index),
             "tuned": objective.simulate(final, scenario_index)}
-    events = np.asarray(s.dist_t)[np.asarray(s.dist_len) > 0]
-    return tf(runs, title, events if events.size else None)
+    plan = objective.plan
+    where = (f"{describe(s)}; tuning path {plan.duration():g} s"
+             f" ({plan.segment_time:g} s edges)")
+    return tf(runs, f"{title}\n{where}" if title else where)
 
 
 def pareto_figure(front, title: str = ""):

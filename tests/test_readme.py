@@ -1,0 +1,91 @@
+"""The README's shell examples: each parses, each writes to its own directory, and (slow)
+each block runs as written, with the short settings the README names (LADRC_JAX_QUICK=1),
+writing only documented files and keys."""
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ladrc_jax.cli import QUICK_ENV, build_parser
+
+README = Path(__file__).resolve().parent.parent / "README.md"
+
+
+def command_blocks(text: str | None = None) -> list:
+    """[[argv, ...] per ```bash block]: the ``ladrc-jax`` commands of each block in order
+    (from lines and from ``&&`` chains such as the install line), comments dropped."""
+    text = README.read_text() if text is None else text
+    blocks = []
+    for body in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
+        cmds = []
+        for line in body.splitlines():
+            for part in line.split("&&"):
+                argv = shlex.split(part, comments=True)
+                if argv and argv[0] == "ladrc-jax":
+                    cmds.append(argv)
+        if cmds:
+            blocks.append(cmds)
+    return blocks
+
+
+COMMANDS = [argv for block in command_blocks() for argv in block]
+PARSER = build_parser()
+
+
+def _parse(argv, cwd: Path):
+    """Parse a README command in ``cwd``, with a placeholder for each gains file it reads
+    (a file an earlier example writes)."""
+    for i, a in enumerate(argv[:-1]):
+        if a == "--gains" and "/" in argv[i + 1]:
+            path = cwd / argv[i + 1]
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text("{}")
+    old = Path.cwd()
+    os.chdir(cwd)
+    try:
+        return PARSER.parse_args(argv[1:])
+    finally:
+        os.chdir(old)
+
+
+def test_readme_has_the_examples():
+    names = {argv[1] for argv in COMMANDS}
+    assert {"demo", "simulate", "tune", "sweep", "analyze"} <= names
+    assert f"{QUICK_ENV}=1" in README.read_text()
+
+
+@pytest.mark.parametrize("argv", COMMANDS, ids=" ".join)
+def test_readme_command_parses(argv, tmp_path):
+    _parse(argv, tmp_path)  # a renamed or removed option exits 2 here
+
+
+def test_each_example_writes_to_its_own_directory(tmp_path):
+    seen = {}
+    for argv in COMMANDS:
+        args = _parse(argv, tmp_path)
+        if getattr(args, "out", None) is None or getattr(args, "resume", False):
+            continue
+        out = str(args.out)
+        assert out not in seen, f"{' '.join(argv)} writes to {out}, as {seen.get(out)} does"
+        seen[out] = " ".join(argv)
+
+
+@pytest.mark.slow
+def test_readme_blocks_run_as_written(tmp_path):
+    from outputs_doc import undocumented
+
+    env = {**os.environ, QUICK_ENV: "1"}
+    env.pop("JAX_ENABLE_X64", None)
+    for block in command_blocks():
+        for argv in block:
+            r = subprocess.run([sys.executable, "-m", "ladrc_jax.cli", *argv[1:]], cwd=tmp_path,
+                               env=env, capture_output=True, text=True, timeout=900)
+            assert r.returncode == 0, f"{' '.join(argv)}: {r.stderr[-2000:]}"
+            args = _parse(argv, tmp_path)
+            if getattr(args, "out", None) is not None:
+                assert undocumented(argv[1], tmp_path / args.out) == [], " ".join(argv)
