@@ -59,25 +59,30 @@ def documented(text: str | None = None) -> dict:
     return out
 
 
-def _regex(pattern: str, any_text: str) -> re.Pattern:
+def _regex(pattern: str) -> re.Pattern:
     parts = re.split(r"(<[^>]+>)", pattern)
-    return re.compile("".join(any_text if p.startswith("<") else re.escape(p) for p in parts))
+    return re.compile("".join(".+" if p.startswith("<") else re.escape(p) for p in parts))
 
 
-def matches(pattern: str, key: str, file: bool = False) -> bool:
-    return _regex(pattern, r".+" if file else r"[^.\[\]]+").fullmatch(key) is not None
+def matches(pattern: str, key: tuple) -> bool:
+    """``key`` (a tuple of segments) against a dotted ``pattern``, segment by segment (a
+    key's own segments may hold dots: a scenario ``nominal@0.5``)."""
+    segs = pattern.split(".")
+    return len(segs) == len(key) and all(_regex(p).fullmatch(k) for p, k in zip(segs, key))
 
 
-def flatten(obj, prefix: str = "") -> set:
-    """Dotted key paths of the leaves of nested JSON; lists of objects as ``key[]``. An
-    empty object has no keys (a key pattern ``a.<name>`` covers an empty ``a``)."""
+def flatten(obj, prefix: tuple = ()) -> set:
+    """Key paths (tuples of segments) of the leaves of nested JSON; the elements of a list
+    of objects as a segment ``key[]``. An empty object has no keys (a key pattern
+    ``a.<name>`` covers an empty ``a``)."""
     if isinstance(obj, dict):
         keys: set = set()
         for k, v in obj.items():
-            keys |= flatten(v, f"{prefix}.{k}" if prefix else str(k))
+            keys |= flatten(v, (*prefix, str(k)))
         return keys
     if isinstance(obj, list) and obj and all(isinstance(v, dict) for v in obj):
-        return set().union(*(flatten(v, prefix + "[]") for v in obj))
+        head = (*prefix[:-1], prefix[-1] + "[]")
+        return set().union(*(flatten(v, head) for v in obj))
     return {prefix}
 
 
@@ -86,10 +91,10 @@ def file_keys(path: Path) -> set:
     if path.suffix == ".json":
         return flatten(json.loads(path.read_text()))
     if path.suffix == ".csv":
-        return set(next(csv.reader(io.StringIO(path.read_text()))))
+        return {(c,) for c in next(csv.reader(io.StringIO(path.read_text())))}
     if path.suffix == ".npz":
         with np.load(path) as z:
-            return set(z.files)
+            return {(f,) for f in z.files}
     return set()
 
 
@@ -104,9 +109,10 @@ def undocumented(command: str, out_dir: Path | None = None, stdout: str | None =
     if stdout is not None:
         written.append(("stdout", flatten(json.loads(stdout))))
     for name, keys in written:
-        pats = [ps for f, ps in doc.items() if matches(f, name, file=True)]
+        pats = [ps for f, ps in doc.items() if _regex(f).fullmatch(name)]
         if not pats:
             missing.append(name)
             continue
-        missing += [f"{name}: {k}" for k in sorted(keys) if not any(matches(p, k) for p in pats[0])]
+        missing += [f"{name}: {'.'.join(k)}" for k in sorted(keys)
+                    if not any(matches(p, k) for p in pats[0])]
     return missing

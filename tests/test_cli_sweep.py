@@ -19,8 +19,11 @@ def run_dir(tmp_path_factory):
 
 
 def test_sweep_writes_arrays_summary_and_figures(run_dir, capsys):
+    from outputs_doc import undocumented
+
     rc, out = run_dir
     assert rc == 0
+    assert undocumented("sweep", out) == []
     names = {p.name for p in out.iterdir()}
     assert {"sweep.npz", "sweep.csv", "summary.json", "heatmap.png", "observer_error.png",
             "tracking_error.png"} <= names
@@ -33,6 +36,9 @@ def test_sweep_writes_arrays_summary_and_figures(run_dir, capsys):
     st = summary["stability"]
     assert 0 < st["predicted_unstable_fraction"] < 1  # the boundary crosses this grid
     assert len(summary["observer_slopes"]["slopes"]) == 2
+    # b0 = 0.2 b and wo T = 0.8: both departures from the theorems' assumptions are named
+    outside = " ".join(summary["outside_assumptions"])
+    assert "b0 = b" in outside and "wo T up to 0.8" in outside
     lines = (out / "sweep.csv").read_text().splitlines()
     assert len(lines) == 10 and lines[0].startswith("wo,wc,b0_ratio,")
 
@@ -43,7 +49,11 @@ def test_json_output_is_strict(run_dir, capsys):
                "--segment-time", "0.3", "--jacobian-samples", "0", "--json",
                "--out", str(run_dir[1] / "list")])
     assert rc == 0
-    s = json.loads(capsys.readouterr().out)
+    printed = capsys.readouterr().out
+    from outputs_doc import undocumented
+
+    assert undocumented("sweep", None, printed) == []
+    s = json.loads(printed)
     assert s["dims"] == ["point"] and s["shape"] == [2]
     assert s["theorem1"]["all_below_fraction"] == 1.0
 

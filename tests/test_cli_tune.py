@@ -67,6 +67,13 @@ def test_report_has_the_required_fields(full_run):
         r["design"]["paper"]["paper_scenarios"]["payload"]["rms_mm"], rel=1e-6)
 
 
+def test_every_file_and_key_written_is_documented(full_run):
+    from outputs_doc import undocumented
+
+    out, _ = full_run
+    assert undocumented("tune", out) == []
+
+
 def test_figures_are_written(full_run):
     out, r = full_run
     assert sorted(r["figures"]) == ["front.png", "gains.png", "objective.png", "pareto.png",
