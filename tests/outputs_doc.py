@@ -68,7 +68,9 @@ def matches(pattern: str, key: tuple) -> bool:
     """``key`` (a tuple of segments) against a dotted ``pattern``, segment by segment (a
     key's own segments may hold dots: a scenario ``nominal@0.5``)."""
     segs = pattern.split(".")
-    return len(segs) == len(key) and all(_regex(p).fullmatch(k) for p, k in zip(segs, key))
+    if len(segs) != len(key):
+        return False
+    return all(_regex(p).fullmatch(k) for p, k in zip(segs, key, strict=True))
 
 
 def flatten(obj, prefix: tuple = ()) -> set:
@@ -113,6 +115,9 @@ def undocumented(command: str, out_dir: Path | None = None, stdout: str | None =
         if not pats:
             missing.append(name)
             continue
-        missing += [f"{name}: {'.'.join(k)}" for k in sorted(keys)
-                    if not any(matches(p, k) for p in pats[0])]
+        missing += [
+            f"{name}: {'.'.join(k)}"
+            for k in sorted(keys)
+            if not any(matches(p, k) for p in pats[0])
+        ]
     return missing

@@ -2,8 +2,9 @@
 
 import json
 
-from ladrc_jax.cli import build_parser
 from outputs_doc import documented, flatten, undocumented
+
+from ladrc_jax.cli import build_parser
 
 PAGE = """
 ## `ladrc-jax toy`
@@ -23,8 +24,11 @@ PAGE = """
 
 
 def test_every_command_has_a_section():
-    sub = next(a for a in build_parser()._actions if hasattr(a, "choices") and a.choices
-               and "demo" in a.choices)
+    sub = next(
+        a
+        for a in build_parser()._actions
+        if hasattr(a, "choices") and a.choices and "demo" in a.choices
+    )
     assert set(sub.choices) <= set(documented())
 
 
@@ -32,8 +36,9 @@ def test_the_check_finds_what_the_page_does_not_list(tmp_path, monkeypatch):
     import outputs_doc
 
     doc = documented(PAGE)
-    assert doc == {"toy": {"out.json": ["runs.<name>.rms_m", "runs.<name>.runs[].t"],
-                           "fig_<name>.png": []}}
+    assert doc == {
+        "toy": {"out.json": ["runs.<name>.rms_m", "runs.<name>.runs[].t"], "fig_<name>.png": []}
+    }
     assert flatten({"a": {"b.c": [{"t": 1}], "e": {}}}) == {("a", "b.c[]", "t")}
     page = tmp_path / "outputs.md"
     page.write_text(PAGE)

@@ -83,8 +83,14 @@ def test_readme_blocks_run_as_written(tmp_path):
     env.pop("JAX_ENABLE_X64", None)
     for block in command_blocks():
         for argv in block:
-            r = subprocess.run([sys.executable, "-m", "ladrc_jax.cli", *argv[1:]], cwd=tmp_path,
-                               env=env, capture_output=True, text=True, timeout=900)
+            r = subprocess.run(
+                [sys.executable, "-m", "ladrc_jax.cli", *argv[1:]],
+                cwd=tmp_path,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=900,
+            )
             assert r.returncode == 0, f"{' '.join(argv)}: {r.stderr[-2000:]}"
             args = _parse(argv, tmp_path)
             if getattr(args, "out", None) is not None:
