@@ -457,6 +457,15 @@ def run(args) -> int:
     return 0
 
 
+def _values(a, spec: str) -> str:
+    """A nested list of numbers as text, ``—`` where there is none (null, NaN)."""
+    from ladrc_jax.io import text_value
+
+    if isinstance(a, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_values(v, spec) for v in a) + "]"
+    return text_value(None if a is None else float(a), spec)
+
+
 def outside_lines(reasons: list) -> list:
     """Text lines saying that the sweep lies outside the theorems' assumptions, and how."""
     if not reasons:
@@ -474,17 +483,16 @@ def _text(s: dict, out: Path) -> str:
                              if s["outside_assumptions"] else "")
     lines.append(f"{theorem}: all six observer errors below sigma_i at "
                  f"{100 * t1['all_below_fraction']:.1f} % of stable points;"
-                 f" max err/sigma (joint x i) = {np.round(t1['max_ratio'], 3).tolist()}")
+                 f" max err/sigma (joint x i) = {_values(t1['max_ratio'], '.3g')}")
     for name, m in s["monotonicity"].items():
         lines.append(f"monotone in {name}: RMS error {100 * m['rms_error_monotone_fraction']:.1f}"
-                     f" % (failures {m['rms_error_failures']}), observer z3 error"
+                     f" % (failures {json.dumps(m['rms_error_failures'])}), observer z3 error"
                      f" {100 * m['observer_z3_monotone_fraction']:.1f} %"
-                     f" (failures {m['observer_z3_failures']})")
+                     f" (failures {json.dumps(m['observer_z3_failures'])})")
     if "observer_slopes" in s:
         o = s["observer_slopes"]
         lines.append(f"log-log slopes of observer errors vs wo (joint x i) at {o['at']}, "
-                     f"wo in {np.round(o['fit_range'], 1).tolist()}:"
-                     f" {np.round(o['slopes'], 2).tolist()}")
+                     f"wo in {_values(o['fit_range'], '.1f')}: {_values(o['slopes'], '.2f')}")
     st = s["stability"]
     msg = (f"predicted unstable {100 * st['predicted_unstable_fraction']:.1f} %, diverged"
            f" {100 * s['diverged_fraction']:.1f} %, lost (diverged or error > "

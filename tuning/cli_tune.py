@@ -439,7 +439,9 @@ def _front_dict(f) -> dict:
 
 
 def _fmt(x, spec=".4g"):
-    return "n/a" if x is None else format(x, spec)
+    from ladrc_jax.io import text_value
+
+    return text_value(x, spec)
 
 
 def _summary(r: dict, out: Path) -> str:
