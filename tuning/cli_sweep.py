@@ -51,8 +51,8 @@ def register(subparsers) -> None:
     from ladrc_jax.observer import ESO_METHODS
     from ladrc_jax.rollout import INTEGRATORS
     from ladrc_jax.scenarios import SCENARIOS
+    from tuning.axis_labels import axis_help
     from tuning.sweep import AXES
-    from tuning.sweep_axes import axis_help
 
     p = subparsers.add_parser(
         "sweep", help="vectorised grid sweep: errors, theorem bounds, stability region",
@@ -263,7 +263,7 @@ def heatmap_figure(result):
     from matplotlib.colors import LogNorm
     from matplotlib.patches import Patch
 
-    from tuning.sweep_axes import axis_label
+    from tuning.axis_labels import axis_label
 
     fig, ax = plt.subplots(figsize=(7.5, 6.4), layout="constrained")
     Z = np.where(div | ~np.isfinite(rms), np.nan, np.maximum(rms, 1e-12))
@@ -302,7 +302,7 @@ def heatmap_figure(result):
 
 def _math_at(label: str) -> str:
     """``"wc=32.6"`` as ``"$\\omega_c$ = 32.6"`` (a figure's fixed-axis note)."""
-    from tuning.sweep_axes import AXES_TABLE
+    from tuning.axis_labels import AXES_TABLE
 
     parts = []
     for item in filter(None, label.split(", ")):

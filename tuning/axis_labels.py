@@ -1,4 +1,4 @@
-"""What each sweep axis is, with its unit: one line for ``--help``, a math-text figure label.
+"""Sweep axes in words: one line for ``--help``, a math-text figure label, with units.
 
 The axis names are ``tuning.sweep.AXES``; a test checks that every one is described here.
 """

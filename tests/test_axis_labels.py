@@ -2,8 +2,8 @@
 
 from matplotlib.mathtext import MathTextParser
 
+from tuning.axis_labels import AXES_TABLE, axis_help, axis_label
 from tuning.sweep import AXES
-from tuning.sweep_axes import AXES_TABLE, axis_help, axis_label
 
 
 def test_every_axis_is_described_and_its_label_renders():
