@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ladrc_jax.cli_files import add_file_options, arm_from_args, reference_from_args, start_gains
+
 EXIT_DIVERGED = 3
 # set to 1: every command runs with short settings (a smoke test of an installation);
 # each parser's ``quick`` default shortens its own arguments
@@ -162,17 +164,19 @@ def _add_demo(sub) -> None:
     out_options(p, "demo_out")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     _sim_options(p)
+    add_file_options(p, gains=True)
     p.set_defaults(func=run_demo)
 
 
 def gains_source(text: str):
-    """``--gains``: a table name (``simulation``, ``experiment``) or a JSON file (a Path)."""
+    """``--gains``: a table name (``simulation``, ``experiment``) or a gains file (a Path):
+    TOML (``ladrc_jax.files``) or JSON."""
     if text in PAPER_TABLES:
         return text
     path = Path(text)
     if not path.is_file():
         raise argparse.ArgumentTypeError(
-            f"{text!r} is neither {' nor '.join(PAPER_TABLES)} nor an existing JSON file")
+            f"{text!r} is neither {' nor '.join(PAPER_TABLES)} nor an existing gains file")
     return path
 
 
@@ -182,7 +186,8 @@ def _gain_options(p: argparse.ArgumentParser) -> None:
                    help="ladrc (LESO + state-error feedback, eq. 22-23) or pid (default: the"
                    " gains file's kind, else ladrc)")
     p.add_argument("--gains", type=gains_source, default="simulation", metavar="SOURCE",
-                   help="start from Table 1 (simulation), Table 3 (experiment) or a JSON file:"
+                   help="start from Table 1 (simulation), Table 3 (experiment), a gains TOML"
+                   " file (docs/files.md; tune writes one) or a JSON file:"
                    ' {"wc": [..], "wo": [..], "b0": [..]} (or kp, ki, kd, tf for PID) or a'
                    " tuning report.json (its final gains) (default: simulation)")
     two = dict(nargs=2, metavar=("J1", "J2"))
@@ -208,14 +213,28 @@ def _add_simulate(sub) -> None:
         f" diverged true and exits with status {EXIT_DIVERGED}.",
         epilog=scenario_epilog())
     _gain_options(p)
-    p.add_argument("--scenario", choices=SCENARIOS, default="nominal", metavar="NAME",
-                   help="operating conditions, one of: " + ", ".join(SCENARIOS)
-                   + " (listed below)")
+    p.add_argument("--scenario", type=scenario_source(SCENARIOS), default="nominal",
+                   metavar="NAME|FILE", help="operating conditions: one of "
+                   + ", ".join(SCENARIOS) + " (listed below) or a scenario file (TOML,"
+                   " docs/files.md)")
     p.add_argument("--payload", type=nonneg_float, metavar="KG",
                    help="tip payload (kg); overrides the scenario's (default: the scenario's)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     _sim_options(p)
+    add_file_options(p)
     p.set_defaults(func=run_simulate)
+
+
+def scenario_source(names):
+    """``--scenario``: one of ``names`` or an existing scenario file (a Path)."""
+    def parse(text: str):
+        if text in names:
+            return text
+        if Path(text).is_file():
+            return Path(text)
+        raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from"
+                                         f" {', '.join(names)}, or give a scenario file)")
+    return parse
 
 
 def finite_float(text: str) -> float:
@@ -249,6 +268,7 @@ def _add_analyze(sub) -> None:
                    " largest theta2 the default octagon reference visits, 0 included)")
     out_options(p, "analyze_out")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    add_file_options(p)
     p.set_defaults(func=run_analyze, quick=_quick_analyze)
 
 
@@ -294,6 +314,13 @@ def load_gains_file(path: Path):
     whose gains are at ``report["final"]["gains"]``. Errors name the file and the key."""
     from ladrc_jax.params import LADRCGains, PIDGains, check_gains
 
+    if Path(path).suffix.lower() == ".toml":
+        from ladrc_jax.files import load_gains
+
+        try:
+            return load_gains(path)
+        except ValueError as exc:
+            raise UsageError(f"argument --gains: {exc}") from None
     try:
         data = json.loads(Path(path).read_text())
     except OSError as exc:
@@ -384,15 +411,21 @@ def run_simulate(args) -> int:
     import ladrc_jax as lj
     from ladrc_jax.io import json_safe
 
-    arm = lj.ArmParams()
-    if args.armature is not None:
-        arm = arm._replace(armature=tuple(args.armature))
+    arm = arm_from_args(args)
     gains = _gains_from_args(args)
-    over = {} if args.payload is None else {"payload": args.payload}
-    scen = lj.scenario(args.scenario, **over)
-    ref = lj.octagon_reference(arm, dt=args.dt)
+    if isinstance(args.scenario, Path):
+        try:
+            scen = lj.load_scenario(args.scenario)
+        except ValueError as exc:
+            raise UsageError(f"argument --scenario: {exc}") from None
+        if args.payload is not None:
+            scen = scen._replace(payload=np.asarray(args.payload, scen.payload.dtype))
+    else:
+        over = {} if args.payload is None else {"payload": args.payload}
+        scen = lj.scenario(args.scenario, **over)
+    ref = reference_from_args(args, arm, args.dt)
     out = lj.simulate(arm, gains, ref, scen, dt=args.dt, integrator=args.integrator, eso=args.eso)
-    m = json_safe({"controller": args.controller, "scenario": args.scenario,
+    m = json_safe({"controller": args.controller, "scenario": str(args.scenario),
                    **lj.tracking_metrics(out)})
     if m["diverged"]:
         print(f"ladrc-jax simulate: the simulation diverged at t = {m['diverged_time_s']:.3f} s"
@@ -412,11 +445,19 @@ def run_demo(args) -> int:
     from ladrc_jax.study import paper_study, study_table
 
     out = prepare_out(args.out, args.force)
-    study = paper_study(dt=args.dt, integrator=args.integrator, eso=args.eso, progress=True)
+    arm = arm_from_args(args)
+    lad, pid = start_gains(args.gains)
+    label = {"simulation": "Table 1", "experiment": "Table 3"}.get(str(args.gains),
+                                                                   Path(args.gains).name)
+    reference = None if args.plan is None else reference_from_args(args, arm, args.dt)
+    study = paper_study(arm, {"LADRC": lad, "PID": pid}, reference=reference, dt=args.dt,
+                        integrator=args.integrator, eso=args.eso, label=label, progress=True)
     for fname, fig in study.figures.items():
         save_figure(fig, out / fname)
         plt.close(fig)
-    write_json(out / "metrics.json", {"results": study.results, "config": study.config})
+    config = {**study.config, "gains_source": str(args.gains),
+              "plan_file": None if args.plan is None else str(args.plan)}
+    write_json(out / "metrics.json", {"results": study.results, "config": config})
     if args.json:
         print(json.dumps(json_safe(study.results), allow_nan=False))
     else:
@@ -492,27 +533,26 @@ def _run_analyze(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    import ladrc_jax as lj
     from ladrc_jax.analysis import analyze_with_figures
     from ladrc_jax.io import json_safe, save_figure, write_json
     from ladrc_jax.plots import margin_figures
 
     if args.dt > 0.05:
         raise UsageError(f"argument --dt: {args.dt} is out of range; allowed (0, 0.05]")
-    arm = lj.ArmParams()
-    if args.armature is not None:
-        arm = arm._replace(armature=tuple(args.armature))
+    arm = arm_from_args(args)
     gains = _gains_from_args(args)
     out = prepare_out(args.out, args.force)
+    reference = None if args.plan is None else reference_from_args(args, arm, args.dt)
     if (args.controller == "ladrc" and args.eso == "zoh"
             and not np.allclose(np.asarray(gains.alpha, float), (3.0, 3.0, 1.0))):
         raise UsageError(f"argument --eso: zoh needs alpha = (3, 3, 1), the gains have alpha ="
                          f" {np.asarray(gains.alpha, float).tolist()} (use --eso euler)")
     report, curves = analyze_with_figures(arm, gains, args.dt, args.eso, args.payload,
-                                          args.theta2)
+                                          args.theta2, reference=reference)
     source = str(args.gains)
     report["config"].update({"gains_source": source,
                              "theta2_source": "--theta2" if args.theta2 else
+                             f"--plan {args.plan}" if args.plan else
                              "default octagon reference (margins.envelope)"})
     kind = args.controller.upper()
     title = f"{kind} ({source}{', eso ' + args.eso if kind == 'LADRC' else ''})"

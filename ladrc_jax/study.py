@@ -19,10 +19,11 @@ from ladrc_jax import scenarios as sc
 from ladrc_jax.io import text_value
 from ladrc_jax.metrics import tracking_metrics
 from ladrc_jax.params import ArmParams, paper_gains
-from ladrc_jax.planner import OctagonPlan, octagon_reference
+from ladrc_jax.planner import OctagonPlan, Reference, octagon_reference
 from ladrc_jax.rollout import simulate
 
 DEMO_SCENARIOS = ("nominal", "payload", "corner_steps", "edge_steps")
+START_WINDOW_S = 0.2  # the singular-start escape is over by then (docs/model.md)
 # the paper's figure each scenario's tracking / error figure corresponds to
 PAPER_FIGURES = {
     "payload": ("Fig. 5", None),
@@ -32,6 +33,7 @@ PAPER_FIGURES = {
 TABLE_COLUMNS = (
     ("rms (mm)", "rms_error_m", 1e3),
     ("max (mm)", "max_error_m", 1e3),
+    ("max>0.2s", "max_error_after_start_m", 1e3),
     ("rms x", "rms_x_m", 1e3),
     ("rms y", "rms_y_m", 1e3),
     ("rms u (Nm)", "rms_torque_Nm", 1.0),
@@ -44,7 +46,9 @@ class Study(NamedTuple):
     Attributes
     ----------
     results : {scenario: {controller: metrics}}, the metrics of ``tracking_metrics``
-        (SI units; a diverged run has ``inf`` error metrics and ``diverged`` True).
+        (SI units; a diverged run has ``inf`` error metrics and ``diverged`` True) and
+        ``max_error_start_m`` / ``max_error_after_start_m``, the max Cartesian error (m)
+        before and after ``START_WINDOW_S`` (None if diverged).
     figures : {file name: matplotlib Figure}: ``tracking_<scenario>.png`` and
         ``error_<scenario>.png`` per scenario ({} with ``figures=False``).
     config : the settings of the study (gains, dt, integrator, eso, arm, plan,
@@ -61,11 +65,13 @@ def paper_study(
     controllers: dict | None = None,
     *,
     plan: OctagonPlan = OctagonPlan(),
+    reference: Reference | None = None,
     dt: float = 1e-3,
     integrator: str = "rk4",
     eso: str = "zoh",
     scenarios=DEMO_SCENARIOS,
     figures: bool = True,
+    label: str = "Table 1",
     progress: bool = False,
 ) -> Study:
     """Simulate each controller in each scenario; the metrics table and its figures.
@@ -75,9 +81,12 @@ def paper_study(
     arm : the arm (default ``ArmParams()``).
     controllers : {label: gains} (default Table 1: {"LADRC": ..., "PID": ...}).
     plan : the octagon's geometry and timing (the pulse times follow it).
+    reference : the reference to track (default: ``octagon_reference(arm, dt, plan=plan)``);
+        e.g. a plan file's (``load_plan``); the pulses stay at ``plan``'s times.
     dt : control period (s).  integrator, eso : as in ``simulate``.
     scenarios : names from ``SCENARIOS``.
     figures : also draw the figures (matplotlib).
+    label : what the gains are, for the figure titles (e.g. "Table 3").
     progress : a progress bar on stderr (tqdm).
 
     Returns
@@ -89,7 +98,7 @@ def paper_study(
     if controllers is None:
         lad, pid = paper_gains("simulation")
         controllers = {"LADRC": lad, "PID": pid}
-    ref = octagon_reference(arm, dt=dt, plan=plan)
+    ref = octagon_reference(arm, dt=dt, plan=plan) if reference is None else reference
     names = tuple(scenarios)
     if progress:
         from tqdm import tqdm
@@ -100,14 +109,24 @@ def paper_study(
         scen = sc.scenario(name, plan=plan)
         described[name] = sc.describe(scen)
         runs = {
-            label: simulate(arm, g, ref, scen, dt=dt, integrator=integrator, eso=eso)
-            for label, g in controllers.items()
+            k: simulate(arm, g, ref, scen, dt=dt, integrator=integrator, eso=eso)
+            for k, g in controllers.items()
         }
-        results[name] = {label: tracking_metrics(out) for label, out in runs.items()}
+        results[name] = {
+            k: {**tracking_metrics(out), **start_split(out)} for k, out in runs.items()
+        }
         if figures:
-            figs.update(_figures(name, described[name], runs, dt, integrator, eso))
+            figs.update(
+                _figures(
+                    name,
+                    described[name],
+                    runs,
+                    f"{label} " + " vs ".join(runs),
+                    f"{integrator.upper()} plant, {eso} observer, T = {dt * 1e3:g} ms",
+                )
+            )
     config = {
-        "gains": {label: g._asdict() for label, g in controllers.items()},
+        "gains": {k: g._asdict() for k, g in controllers.items()},
         "dt": dt,
         "integrator": integrator,
         "eso": eso,
@@ -119,11 +138,22 @@ def paper_study(
     return Study(results, figs, config)
 
 
-def _figures(name, described, runs, dt, integrator, eso) -> dict:
+def start_split(out) -> dict:
+    """Max Cartesian error (m) in the first ``START_WINDOW_S`` and after it (None if the run
+    diverged), so that a table shows whether the start sets the maximum."""
+    if bool(out.diverged):
+        return {"max_error_start_m": None, "max_error_after_start_m": None}
+    e = np.linalg.norm(np.asarray(out.x) - np.asarray(out.x_ref), axis=-1)
+    first = np.asarray(out.t) < START_WINDOW_S
+    return {
+        "max_error_start_m": float(e[first].max()),
+        "max_error_after_start_m": float(e[~first].max()),
+    }
+
+
+def _figures(name, described, runs, who, setting) -> dict:
     from ladrc_jax.plots import error_figure, tracking_figure
 
-    who = " vs ".join(runs)
-    setting = f"{integrator.upper()} plant, {eso} observer, T = {dt * 1e3:g} ms"
     cf_track, cf_err = (
         f" (cf. the paper's {c})" if c else "" for c in PAPER_FIGURES.get(name, (None, None))
     )

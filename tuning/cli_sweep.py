@@ -48,6 +48,7 @@ LOST_ERROR_M = 0.05
 def register(subparsers) -> None:
     """Add the `sweep` parser to the ladrc-jax command line."""
     from ladrc_jax.cli import ESO_HELP, choices_epilog, out_options, positive_float, scenario_epilog
+    from ladrc_jax.cli_files import add_file_options
     from ladrc_jax.observer import ESO_METHODS
     from ladrc_jax.rollout import INTEGRATORS
     from ladrc_jax.scenarios import SCENARIOS
@@ -73,8 +74,7 @@ def register(subparsers) -> None:
     p.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="plant integrator")
     p.add_argument("--dt", type=positive_float, default=None,
                    help="control period (s); default 0.001")
-    p.add_argument("--gains", choices=("simulation", "experiment"), default="simulation",
-                   help="base gains: Table 1 (simulation) or Table 3 (experiment)")
+    add_file_options(p, gains=True)
     p.add_argument("--armature", type=_nonneg, nargs=2, metavar=("J1", "J2"),
                    help="reflected actuator inertia (kg m^2); 0 0 is the bare arm")
     p.add_argument("--segment-time", type=positive_float, default=None,
@@ -199,14 +199,15 @@ def observer_slopes(result, wo_axis: str, idx: tuple) -> dict:
 def summarise(result) -> dict:
     """Checks of a sweep: Theorem 1, monotonicity and its attribution, slopes, stability."""
     from tuning.assumptions import outside_assumptions
-    from tuning.sweep import attribute, boundary_agreement, theorem1_check
+    from tuning.sweep import attribute, boundary_agreement, theorem1_check, theorem2_check
 
     r = _squeeze(result)
     d = r.data
     out: dict = {"dims": list(r.dims), "shape": list(r.shape), "attrs": r.attrs}
     out["diverged_fraction"] = float(np.mean(d["diverged"] > 0.5))
-    t1 = theorem1_check(r)
-    out["theorem1"] = {k: np.asarray(v).tolist() for k, v in t1.items()}
+    for name, check in (("theorem1", theorem1_check), ("theorem2", theorem2_check)):
+        out[name] = {k: v if isinstance(v, (str, dict)) else np.asarray(v).tolist()
+                     for k, v in check(r).items()}
     out["outside_assumptions"] = outside_assumptions(r)
     wo, wc = _wo_name(r.dims), _wc_name(r.dims)
     mono = {}
@@ -391,7 +392,8 @@ def tracking_figure(result):
 
 
 def run(args) -> int:
-    from ladrc_jax.cli import UsageError, prepare_out
+    from ladrc_jax.cli import UsageError, load_gains_file, prepare_out
+    from ladrc_jax.cli_files import arm_from_args, reference_from_args, start_gains
 
     if args.float64:
         import jax
@@ -411,15 +413,21 @@ def run(args) -> int:
     if "dt" in names and args.dt is not None:
         raise UsageError("argument --dt: not allowed together with --grid dt=...")
     dt = 1e-3 if args.dt is None else args.dt
-    arm = lj.ArmParams()
-    if args.armature is not None:
-        arm = arm._replace(armature=tuple(args.armature))
+    arm = arm_from_args(args)
     plan = lj.OctagonPlan() if args.segment_time is None else lj.OctagonPlan(
         segment_time=args.segment_time, hold_time=0.0)
-    gains = lj.paper_gains(args.gains)[0]
+    if args.plan is not None and args.segment_time is not None:
+        raise UsageError("argument --segment-time: not allowed together with --plan")
+    reference = None if args.plan is None else (
+        lambda dt_v: reference_from_args(args, arm, dt_v))
+    gains = start_gains(args.gains)[0]
+    if isinstance(args.gains, Path) and not isinstance(load_gains_file(args.gains),
+                                                       lj.LADRCGains):
+        raise UsageError(f"argument --gains: {args.gains} holds PID gains; sweep takes LADRC"
+                         " gains")
     t0 = time.perf_counter()
     result = sw.sweep(axes, mode="list" if args.list else "grid", arm=arm, gains=gains,
-                      scenario=args.scenario, plan=plan, dt=dt, eso=args.eso,
+                      scenario=args.scenario, plan=plan, reference=reference, dt=dt, eso=args.eso,
                       integrator=args.integrator, steady_start=args.steady_start,
                       chunk_size=args.chunk, jacobian_samples=args.jacobian_samples)
     wall = time.perf_counter() - t0
@@ -470,20 +478,26 @@ def outside_lines(reasons: list) -> list:
     """Text lines saying that the sweep lies outside the theorems' assumptions, and how."""
     if not reasons:
         return []
-    return (["outside the assumptions of Theorems 1-2, so their bounds may fail without"
-             " contradicting them:"] + [f"  - {r}" for r in reasons])
+    return (["outside the assumptions of Theorems 1-2 (continuous time, b0 = b, y = q, no"
+             " torque limit, bounded df/dt); their checks below count only the points inside:"]
+            + [f"  - {r}" for r in reasons])
 
 
 def _text(s: dict, out: Path) -> str:
     lines = [f"sweep over {' x '.join(s['dims'])} = {s['shape']} points"
              f" in {s['wall_time_s']:.1f} s; diverged {100 * s['diverged_fraction']:.1f} %"]
-    t1 = s["theorem1"]
     lines += outside_lines(s["outside_assumptions"])
-    theorem = "Theorem 1" + (" (outside its assumptions, see above)"
-                             if s["outside_assumptions"] else "")
-    lines.append(f"{theorem}: all six observer errors below sigma_i at "
-                 f"{100 * t1['all_below_fraction']:.1f} % of stable points;"
-                 f" max err/sigma (joint x i) = {_values(t1['max_ratio'], '.3g')}")
+    for key, name, what, ratio in (
+            ("theorem1", "Theorem 1", "all six observer errors below sigma_i", "err/sigma"),
+            ("theorem2", "Theorem 2 (restarted at steady_start)", "|e1|, |e2| below the bound",
+             "err/bound")):
+        t = s[key]
+        if not t["n_points"]:
+            lines.append(f"{name}: not checked, no point of the sweep lies in its regime")
+            continue
+        lines.append(f"{name}: {what} at {100 * t['all_below_fraction']:.1f} % of"
+                     f" {t['n_points']} regime points; max {ratio} (joint x i) ="
+                     f" {_values(t['max_ratio'], '.3g')}")
     for name, m in s["monotonicity"].items():
         lines.append(f"monotone in {name}: RMS error {100 * m['rms_error_monotone_fraction']:.1f}"
                      f" % (failures {json.dumps(m['rms_error_failures'])}), observer z3 error"
