@@ -51,9 +51,8 @@ def test_help_lists_choices_and_defaults(command, capsys):
             assert "default" in expanded, f"{command} {name}: default {action.default!r} unsaid"
         for choice in action.choices or ():
             assert str(choice) in text, f"{command} {name}: choice {choice!r} not listed"
-        if action.dest == "scenario":
+        if action.dest in ("scenario", "scenarios"):
             for scen, what in descriptions().items():
-                if scen in (action.choices or ()):
-                    assert f"{scen} {what}" in text, f"{command}: scenario {scen} unexplained"
+                assert f"{scen} {what}" in text, f"{command}: scenario {scen} unexplained"
         if action.dest == "out":
             assert "--force" in text
