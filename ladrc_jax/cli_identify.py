@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ladrc_jax.cli import positive_float
+from ladrc_jax.cli import UsageError, out_options, positive_float, prepare_out
 
 
 def register(sub) -> None:
@@ -26,7 +26,7 @@ def register(sub) -> None:
         " with columns t, q1, q2, tau1, tau2 (s, rad, N m; optional qd1, qd2 in rad/s).",
     )
     p.add_argument("log", type=Path, help="CSV log")
-    p.add_argument("--out", type=Path, default=Path("identify_out"), help="output directory")
+    out_options(p, "identify_out")
     p.add_argument(
         "--lengths",
         type=positive_float,
@@ -57,7 +57,9 @@ def register(sub) -> None:
         " velocity and acceleration limits, optimised for the condition number of the"
         " column-normalised regressor; written as a plan file (kind = fourier).",
     )
-    q.add_argument("--out", type=Path, default=Path("excite.toml"), help="plan file")
+    q.add_argument("--out", type=Path, default=Path("excite.toml"), metavar="FILE",
+                   help="plan file to write; an existing one is refused without --force")
+    q.add_argument("--force", action="store_true", help="replace an existing --out file")
     q.add_argument("--period", type=positive_float, default=5.0, help="period (s)")
     q.add_argument("--cycles", type=int, default=12, help="periods played")
     q.add_argument("--harmonics", type=int, default=5, help="harmonics per joint")
@@ -79,7 +81,13 @@ def register(sub) -> None:
     )
     q.add_argument("--seed", type=int, default=0, help="random starts' seed")
     q.add_argument("--restarts", type=int, default=3, help="random starts of the optimiser")
-    q.set_defaults(func=run_excite)
+    q.set_defaults(func=run_excite, quick=_quick_excite)
+
+
+def _quick_excite(args) -> None:
+    """LADRC_JAX_QUICK: 2 periods, one start of the optimiser."""
+    args.cycles = min(args.cycles, 2)
+    args.restarts = 1
 
 
 def run_excite(args) -> int:
@@ -88,6 +96,9 @@ def run_excite(args) -> int:
 
     if args.cycles < 1:
         raise ValueError(f"--cycles={args.cycles} is out of range; allowed integers >= 1")
+    if args.out.is_dir() or (args.out.exists() and not args.force):
+        what = "is a directory" if args.out.is_dir() else "exists; pass --force to replace it"
+        raise UsageError(f"argument --out: {args.out} {what}")
     limits = ex.Limits(
         tuple(args.q_min), tuple(args.q_max), tuple(args.qd_max), tuple(args.qdd_max)
     )
@@ -138,8 +149,7 @@ def run_identify(args) -> int:
     )
     arm = idf.identified_arm(res.pi, lj.ArmParams(l1=args.lengths[0], l2=args.lengths[1]))
     lj.check_arm(arm)
-    out = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_out(args.out, args.force)
     save_arm(out / "arm.toml", arm, header=f"identified from {args.log.name}")
     summary = idf.summary(res, log, arm)
     summary["b_range"] = input_gain_range(arm)

@@ -62,6 +62,10 @@ def test_identify_writes_a_loadable_arm_and_its_summary(tmp_path, capsys):
     assert res.shape[1] == 7 and np.sqrt(np.mean(res[:, 5:] ** 2)) < 1e-3
     assert (out / "identify.png").stat().st_size > 10_000
     assert "condition number" in capsys.readouterr().out
+    from outputs_doc import undocumented
+
+    assert undocumented("identify", out) == []
+    assert main(["identify", str(log), "--out", str(out)]) == 2  # not replaced without --force
 
 
 def test_rank_deficient_log_exits_2_naming_parameters(tmp_path, capsys):
@@ -99,3 +103,7 @@ def test_excite_writes_a_plan_that_loads(tmp_path, capsys):
     assert np.all(np.abs(np.asarray(ref.qd)) <= 3.0) and np.all(np.abs(ref.q) <= 2.6)
     np.testing.assert_allclose(ref.qd[0], 0.0, atol=1e-12)
     assert "condition number" in capsys.readouterr().out
+    from outputs_doc import undocumented
+
+    assert undocumented("excite", tmp_path) == []
+    assert main([*argv, str(out)]) == 2  # an existing plan is not replaced without --force

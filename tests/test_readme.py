@@ -34,17 +34,36 @@ def command_blocks(text: str | None = None) -> list:
 
 
 COMMANDS = [argv for block in command_blocks() for argv in block]
+
+
+def _log(path):
+    """A simulated experiment on the plan an earlier example wrote (``excite.toml``): the
+    default arm with friction, Table 1 PID, sensor noise."""
+    import ladrc_jax as lj
+    from ladrc_jax.logs import TrueArm, simulated_log, write_log
+    from ladrc_jax.regressor import true_parameters
+
+    arm = lj.ArmParams()
+    plant = TrueArm(true_parameters(arm, (0.03, 0.01), (0.05, 0.02), (0.02, 0.01)), 0.01)
+    ref = lj.load_plan(path.parent / "excite.toml", arm, 1e-3)
+    write_log(path, simulated_log(plant, lj.paper_gains()[1], ref))
+
+
+# files the README's examples read that the user brings (no example writes them), made
+# just before the first command that names them
+USER_FILES = {"log.csv": _log}
 PARSER = build_parser()
 
 
 def _parse(argv, cwd: Path):
-    """Parse a README command in ``cwd``, with a placeholder for each gains file it reads
-    (a file an earlier example writes)."""
-    for i, a in enumerate(argv[:-1]):
-        if a == "--gains" and "/" in argv[i + 1]:
-            path = cwd / argv[i + 1]
+    """Parse a README command in ``cwd``, with a placeholder for each file it reads (a file
+    an earlier example writes, or the user's log)."""
+    for i, a in enumerate(argv[1:], 1):
+        if (argv[i - 1] in ("--gains", "--arm", "--plan") and "/" in a) or a.endswith(".csv"):
+            path = cwd / a
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text("{}")
+            if not path.exists():
+                path.write_text("")
     old = Path.cwd()
     os.chdir(cwd)
     try:
@@ -83,6 +102,8 @@ def test_readme_blocks_run_as_written(tmp_path):
     env.pop("JAX_ENABLE_X64", None)
     for block in command_blocks():
         for argv in block:
+            for name in set(argv) & set(USER_FILES) - {p.name for p in tmp_path.iterdir()}:
+                USER_FILES[name](tmp_path / name)
             r = subprocess.run(
                 [sys.executable, "-m", "ladrc_jax.cli", *argv[1:]],
                 cwd=tmp_path,
