@@ -176,7 +176,7 @@ def study_table(results: dict) -> str:
     for scen, by_ctrl in results.items():
         for ctrl, m in by_ctrl.items():
             cells = "".join(
-                f"{text_value(_scaled(m[key], k), '.4f'):>11}" for _, key, k in TABLE_COLUMNS
+                f"{text_value(_scaled(m.get(key), k), '.4f'):>11}" for _, key, k in TABLE_COLUMNS
             )
             lines.append(f"{scen:<14}{ctrl:<11}{cells}  {text_value(m['diverged'])}")
     return "\n".join(lines)

@@ -57,6 +57,6 @@ def test_table_prints_divergence_as_json_does():
     good.update(diverged=False, diverged_time_s=None)
     text = study_table({"nominal": {"LADRC": bad, "PID": good}})
     lad, pid = text.splitlines()[2:]
-    assert lad.split()[2:] == ["—"] * 5 + ["true"]
+    assert lad.split()[2:] == ["—"] * 6 + ["true"]
     assert pid.split()[-1] == "false" and "0.1000" in pid
     assert "inf" not in text and "None" not in text and "False" not in text
