@@ -86,7 +86,7 @@ def comparison(ratios=RATIOS, scenarios=SCENARIOS, arms=ARMS, plan=None, dt: flo
     "b0_over_b_range" [[b0 / max b, b0 / min b] per joint]}]}]}.
     """
     import ladrc_jax as lj
-    from ladrc_jax.rollout import plant_arm
+    from ladrc_jax.loop import plant_arm
 
     ratios = [float(r) for r in ratios]
     if not ratios or min(ratios) <= 0:

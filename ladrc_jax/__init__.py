@@ -3,6 +3,7 @@
 # first: XLA_FLAGS must be set before anything makes JAX create its backend
 from ladrc_jax import xla_options  # noqa: F401
 from ladrc_jax.dynamics import (
+                                armature_for_gains,
                                 base_coefficients,
                                 bias_forces,
                                 forward_dynamics,
@@ -27,7 +28,6 @@ from ladrc_jax.params import (
                                 ArmParams,
                                 LADRCGains,
                                 PIDGains,
-                                armature_for_gains,
                                 as_arrays,
                                 check_arm,
                                 check_gains,
@@ -43,7 +43,15 @@ from ladrc_jax.planner import (
 )
 
 __version__ = "0.1.0"
-from ladrc_jax.controllers import Controller, LADRCState, PIDState, ladrc, ladrc_law, pid
+from ladrc_jax.controllers import (
+                                Controller,
+                                ControllerLike,
+                                LADRCState,
+                                PIDState,
+                                ladrc,
+                                ladrc_law,
+                                pid,
+)
 from ladrc_jax.files import (
                                 PLAN_KINDS,
                                 FileFormatError,
@@ -56,19 +64,25 @@ from ladrc_jax.files import (
                                 save_plan,
                                 save_scenario,
 )
-from ladrc_jax.metrics import METRIC_KEYS, metric_arrays, tracking_loss, tracking_metrics
-from ladrc_jax.observer import ESO_METHODS, continuous_eso, discrete_eso, leso_gains
-from ladrc_jax.rollout import (
+from ladrc_jax.loop import (
                                 INTEGRATORS,
+                                PLANT_OF_INTEGRATOR,
+                                LoopCarry,
+                                LoopOptions,
                                 PlantState,
+                                Reducer,
+                                ReducerLike,
                                 StepInput,
-                                Trajectory,
+                                StepRecord,
                                 closed_loop,
                                 plant_arm,
-                                rollout_loss,
-                                simulate,
+                                reference_dt,
+                                run_loop,
                                 step_inputs,
 )
+from ladrc_jax.metrics import METRIC_KEYS, metric_arrays, tracking_loss, tracking_metrics
+from ladrc_jax.observer import ESO_METHODS, continuous_eso, discrete_eso, leso_gains
+from ladrc_jax.rollout import Trajectory, loss_reducer, rollout_loss, simulate, trajectory_reducer
 from ladrc_jax.scenarios import (
                                 SCENARIOS,
                                 Scenario,

@@ -37,20 +37,24 @@ from pathlib import Path
 
 import numpy as np
 
-SLOPE_MIN_POINTS = 3
 DEFAULT_GRID = ("wo=50:1500:64", "wc=5:200:64")
 QUICK_POINTS = 3  # LADRC_JAX_QUICK: values per axis
-# a rollout "lost the reference" when it diverged (joint error > pi) or its Cartesian error
-# exceeded half the octagon's circumradius; stable rollouts stay below ~10 mm
-LOST_ERROR_M = 0.05
 
 
 def register(subparsers) -> None:
     """Add the `sweep` parser to the ladrc-jax command line."""
-    from ladrc_jax.cli import ESO_HELP, choices_epilog, out_options, positive_float, scenario_epilog
+    from ladrc_jax.cli import (
+        ESO_HELP,
+        choices_epilog,
+        int_at_least,
+        nonneg_float,
+        out_options,
+        positive_float,
+        scenario_epilog,
+    )
     from ladrc_jax.cli_files import add_file_options
+    from ladrc_jax.loop import INTEGRATORS
     from ladrc_jax.observer import ESO_METHODS
-    from ladrc_jax.rollout import INTEGRATORS
     from ladrc_jax.scenarios import SCENARIOS
     from tuning.axis_labels import axis_help
     from tuning.sweep import AXES
@@ -75,15 +79,15 @@ def register(subparsers) -> None:
     p.add_argument("--dt", type=positive_float, default=None,
                    help="control period (s); default 0.001")
     add_file_options(p, gains=True)
-    p.add_argument("--armature", type=_nonneg, nargs=2, metavar=("J1", "J2"),
+    p.add_argument("--armature", type=nonneg_float, nargs=2, metavar=("J1", "J2"),
                    help="reflected actuator inertia (kg m^2); 0 0 is the bare arm")
     p.add_argument("--segment-time", type=positive_float, default=None,
                    help="octagon edge duration (s), no final hold; default: the full 9.5 s"
                    " plan (1 s edges)")
-    p.add_argument("--steady-start", type=_nonneg, default=0.5,
+    p.add_argument("--steady-start", type=nonneg_float, default=0.5,
                    help="start of the steady-state window T1 (s)")
-    p.add_argument("--chunk", type=_pos_int, default=512, help="points per compiled batch")
-    p.add_argument("--jacobian-samples", type=_nonneg_int, default=4,
+    p.add_argument("--chunk", type=int_at_least(1), default=512, help="points per compiled batch")
+    p.add_argument("--jacobian-samples", type=int_at_least(0), default=4,
                    help="reference samples for the nonlinear-loop Jacobian (0: skip)")
     p.add_argument("--float64", action="store_true",
                    help="compute in float64 (recommended for the theorem checks: float32"
@@ -110,287 +114,6 @@ def quick(args) -> None:
     args.jacobian_samples = min(args.jacobian_samples, 2)
 
 
-def _nonneg(text: str) -> float:
-    from ladrc_jax.cli import nonneg_float
-
-    return nonneg_float(text)
-
-
-def _int(text: str, lo: int) -> int:
-    import argparse
-
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
-    if v < lo:
-        raise argparse.ArgumentTypeError(f"{text} is out of range; allowed integers >= {lo}")
-    return v
-
-
-def _pos_int(text: str) -> int:
-    return _int(text, 1)
-
-
-def _nonneg_int(text: str) -> int:
-    return _int(text, 0)
-
-
-# ----------------------------------------------------------------------------------------
-# summary
-
-
-def _grid_axes(result) -> list[str]:
-    return [d for d in result.dims if len(result.coords[d]) > 1]
-
-
-def _squeeze(result):
-    """A copy of the result with its length-1 grid axes dropped (grid mode only)."""
-    from tuning.sweep import SweepResult
-
-    if result.dims == ("point",):
-        return result
-    keep = [i for i, d in enumerate(result.dims) if len(result.coords[d]) > 1]
-    drop = tuple(i for i in range(len(result.dims)) if i not in keep)
-    data = {k: np.squeeze(v, axis=drop) if drop else v for k, v in result.data.items()}
-    dims = tuple(result.dims[i] for i in keep)
-    return SweepResult(dims, {d: result.coords[d] for d in dims}, data, result.extra_dims,
-                       result.attrs)
-
-
-def _wo_name(dims) -> str | None:
-    return next((d for d in ("wo", "wo1", "wo2", "wo_wc") if d in dims), None)
-
-
-def _wc_name(dims) -> str | None:
-    return next((d for d in ("wc", "wc1", "wc2") if d in dims), None)
-
-
-def _slice_at_middle(result, along: str):
-    """(index tuple selecting a 1-D line along ``along``, label) at the middle of the others."""
-    idx, label = [], []
-    for d in result.dims:
-        if d == along:
-            idx.append(slice(None))
-        else:
-            m = len(result.coords[d]) // 2
-            idx.append(m)
-            label.append(f"{d}={result.coords[d][m]:.4g}")
-    return tuple(idx), ", ".join(label)
-
-
-def observer_slopes(result, wo_axis: str, idx: tuple) -> dict:
-    """Fitted log-log slopes of the steady observer errors vs wo along one grid line.
-
-    Fit range: the non-diverged points of the line. Returns {"slopes": (2, 3) list,
-    "fit_range": [wo_min, wo_max]}.
-    """
-    from tuning.sweep import loglog_slope
-
-    x = np.asarray(result.data["wo_eff"][idx])  # (n, 2)
-    err = result.data["obs_err_max"][idx]  # (n, 2, 3)
-    ok = result.data["diverged"][idx] < 0.5
-    slopes = [[loglog_slope(x[ok, j], err[ok, j, i]) if ok.sum() >= SLOPE_MIN_POINTS
-               else float("nan") for i in range(3)] for j in range(2)]
-    rng = [float(x[ok].min()), float(x[ok].max())] if ok.any() else [None, None]
-    return {"slopes": slopes, "fit_range": rng}
-
-
-def summarise(result) -> dict:
-    """Checks of a sweep: Theorem 1, monotonicity and its attribution, slopes, stability."""
-    from tuning.assumptions import outside_assumptions
-    from tuning.sweep import attribute, boundary_agreement, theorem1_check, theorem2_check
-
-    r = _squeeze(result)
-    d = r.data
-    out: dict = {"dims": list(r.dims), "shape": list(r.shape), "attrs": r.attrs}
-    out["diverged_fraction"] = float(np.mean(d["diverged"] > 0.5))
-    for name, check in (("theorem1", theorem1_check), ("theorem2", theorem2_check)):
-        out[name] = {k: v if isinstance(v, (str, dict)) else np.asarray(v).tolist()
-                     for k, v in check(r).items()}
-    out["outside_assumptions"] = outside_assumptions(r)
-    wo, wc = _wo_name(r.dims), _wc_name(r.dims)
-    mono = {}
-    for name in (wo, wc):
-        if name is None or r.dims == ("point",):
-            continue
-        ax = r.dims.index(name)
-        a = attribute(r, ax)
-        z3 = np.max(d["obs_err_max"][..., 2], axis=-1)
-        a_obs = attribute(r, ax, z3)
-        mono[name] = {"rms_error_monotone_fraction": a["monotone_fraction"],
-                      "rms_error_failures": a["counts"],
-                      "observer_z3_monotone_fraction": a_obs["monotone_fraction"],
-                      "observer_z3_failures": a_obs["counts"]}
-    out["monotonicity"] = mono
-    if wo is not None and wo != "wo_wc" and r.dims != ("point",):
-        idx, label = _slice_at_middle(r, wo)
-        out["observer_slopes"] = {**observer_slopes(r, wo, idx), "at": label}
-    rho = np.max(d["rho_linear"], axis=-1)
-    div = d["diverged"] > 0.5
-    stab = {"predicted_unstable_fraction": float(np.mean(rho >= 1))}
-    lost = div | (np.nan_to_num(d["max_error_m"], nan=np.inf) > LOST_ERROR_M)
-    stab["lost_fraction"] = float(np.mean(lost))
-    if len(r.dims) == 2 and r.dims != ("point",):
-        preds = [("linear", rho >= 1)]
-        if np.all(np.isfinite(d["rho_loop"])):
-            preds.append(("jacobian", d["rho_loop"] >= 1))
-        for name, pred in preds:
-            for obs_name, obs in (("diverged", div), ("lost", lost)):
-                ba = boundary_agreement(pred, obs)
-                stab[f"{name}_vs_{obs_name}_nonadjacent"] = ba["agreement"]
-                stab[f"{name}_vs_{obs_name}_all"] = ba["agreement_all"]
-            stab[f"{name}_n_nonadjacent"] = ba["n_cells"]
-    out["stability"] = stab
-    return out
-
-
-# ----------------------------------------------------------------------------------------
-# figures
-
-
-def heatmap_figure(result):
-    """RMS error over the first two multi-valued axes, with the rho = 1 contours."""
-    import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
-
-    r = _squeeze(result)
-    ya, xa = r.dims[0], r.dims[1]
-    extra = tuple(len(r.coords[d]) // 2 for d in r.dims[2:])
-    sel = (slice(None), slice(None)) + extra
-    x, y = r.coords[xa], r.coords[ya]
-    rms = np.asarray(r.data["rms_error_m"][sel], float) * 1e3
-    div = r.data["diverged"][sel] > 0.5
-    from matplotlib.colors import LogNorm
-    from matplotlib.patches import Patch
-
-    from tuning.axis_labels import axis_label
-
-    fig, ax = plt.subplots(figsize=(7.5, 6.4), layout="constrained")
-    Z = np.where(div | ~np.isfinite(rms), np.nan, np.maximum(rms, 1e-12))
-    cmap = plt.get_cmap("viridis").with_extremes(bad="0.75")
-    mesh = ax.pcolormesh(x, y, Z, shading="nearest", cmap=cmap,
-                         norm=LogNorm() if np.any(np.isfinite(Z)) else None)
-    fig.colorbar(mesh, ax=ax, label="RMS Cartesian error (mm)")
-    rho = np.max(r.data["rho_linear"][sel], axis=-1)
-    handles = [Patch(color="0.75", label="diverged")] if np.any(div) else []
-    if np.nanmin(rho) < 1 < np.nanmax(rho):
-        ax.contour(x, y, rho, levels=[1.0], colors="w", linestyles="--", linewidths=1.5)
-        handles.append(Line2D([], [], color="w", ls="--",
-                              label=r"linear loop: spectral radius $\rho = 1$"))
-    rl = r.data["rho_loop"][sel]
-    if np.all(np.isfinite(rl)) and np.min(rl) < 1 < np.max(rl):
-        ax.contour(x, y, rl, levels=[1.0], colors="r", linewidths=1.5)
-        handles.append(Line2D([], [], color="r", label=r"nonlinear step Jacobian: $\rho = 1$"))
-    for a, name in ((ax.set_xscale, xa), (ax.set_yscale, ya)):
-        from tuning.sweep import axis_spacing
-
-        if axis_spacing(name) == "log":
-            a("log")
-    ax.set_xlabel(axis_label(xa))
-    ax.set_ylabel(axis_label(ya))
-    if handles:  # below the axes: inside it would hide cells
-        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8,
-                   facecolor="0.45", labelcolor="w")
-    fixed = [f"{d}={result.coords[d][0]:.4g}" for d in result.dims
-             if d != "point" and len(result.coords[d]) == 1]
-    at = _math_at(", ".join([f"{d}={r.coords[d][i]:.4g}"
-                             for d, i in zip(r.dims[2:], extra, strict=True)] + fixed))
-    ax.set_title(f"RMS error, {r.attrs.get('eso')} observer, scenario {r.attrs.get('scenario')}"
-                 + (f"\n({at})" if at else ""))
-    return fig
-
-
-def _math_at(label: str) -> str:
-    """``"wc=32.6"`` as ``"$\\omega_c$ = 32.6"`` (a figure's fixed-axis note)."""
-    from tuning.axis_labels import AXES_TABLE
-
-    parts = []
-    for item in filter(None, label.split(", ")):
-        name, _, value = item.partition("=")
-        sym = AXES_TABLE[name][1] if name in AXES_TABLE else rf"\mathrm{{{name}}}"
-        parts.append(f"${sym}$ = {value}")
-    return ", ".join(parts)
-
-
-def observer_figure(result):
-    """Measured steady observer errors vs wo (log-log) with the Theorem 1 bound."""
-    import matplotlib.pyplot as plt
-
-    from tuning.assumptions import outside_assumptions
-
-    r = _squeeze(result)
-    wo = _wo_name(r.dims)
-    idx, label = _slice_at_middle(r, wo)
-    x = r.data["wo_eff"][idx]
-    err, sig = r.data["obs_err_max"][idx], r.data["sigma"][idx]
-    ok = r.data["diverged"][idx] < 0.5
-    slopes = observer_slopes(r, wo, idx)["slopes"]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4), layout="constrained")
-    units = ("rad", "rad/s", "rad/s$^2$")
-    for i, ax in enumerate(axes):
-        for j, c in ((0, "tab:blue"), (1, "tab:red")):
-            ax.loglog(x[ok, j], err[ok, j, i], "o-", ms=3, color=c,
-                      label=f"joint {j + 1} measured (slope {slopes[j][i]:.2f})")
-            ax.loglog(x[ok, j], sig[ok, j, i], "--", color=c,
-                      label=rf"joint {j + 1} bound $\sigma_{i + 1}$ (38)")
-        ax.set_xlabel(r"$\omega_o$ (rad/s)")
-        ax.set_ylabel(rf"max $|\tilde\xi_{i + 1}|$ ({units[i]}), $t \geq T_1$")
-        ax.set_title(rf"$i = {i + 1}$ (eq. 38: $O(\omega_o^{{-{3 - i}}})$)")
-        ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7)
-    outside = outside_assumptions(r)
-    note = (f"\noutside its assumptions: {'; '.join(o.split(' (')[0] for o in outside)}"
-            if outside else "")
-    fig.suptitle(rf"Theorem 1: steady observer error vs $\omega_o$ ({_math_at(label)}){note}")
-    return fig
-
-
-def tracking_figure(result):
-    """Steady joint tracking error vs wc with the Theorem 2 bounds."""
-    import matplotlib.pyplot as plt
-
-    r = _squeeze(result)
-    wc = _wc_name(r.dims)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
-    if "wo_wc" in r.dims:
-        k = r.dims.index("wo_wc")
-        lines = [(i, rf"$\omega_o/\omega_c$ = {v:g}") for i, v in enumerate(r.coords["wo_wc"])]
-    else:
-        lines = [(None, "")]
-    colors = plt.get_cmap("viridis")(np.linspace(0, 0.9, len(lines)))
-    for (li, lab), col in zip(lines, colors, strict=True):
-        if li is None:
-            idx, label = _slice_at_middle(r, wc)
-        else:
-            idx = [len(r.coords[d]) // 2 for d in r.dims]
-            idx[r.dims.index(wc)] = slice(None)
-            idx[k] = li
-            idx = tuple(idx)
-            label = lab
-        x = r.data["wc_eff"][idx][:, 1]
-        ok = r.data["diverged"][idx] < 0.5
-        for j, ax in enumerate(axes):
-            e = r.data["track_err_max"][idx][:, j, 0]
-            ax.loglog(x[ok], e[ok], "o-", ms=3, color=col, label=f"measured {label}")
-            ax.loglog(x[ok], r.data["lambda_paper"][idx][ok, j, 0], ":", color=col,
-                      label=rf"eq. (55) $\lambda_1$ {label}")
-            ax.loglog(x[ok], r.data["lambda_steady"][idx][ok, j, 0], "--", color=col,
-                      label=f"from (46) {label}")
-    for j, ax in enumerate(axes):
-        ax.set_xlabel(r"$\omega_c$ (rad/s)")
-        ax.set_ylabel(rf"max $|e_1|$, joint {j + 1} (rad), $t \geq T_1$")
-        ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=6)
-    fig.suptitle(r"Theorem 2: tracking error vs $\omega_c$" + (
-        "" if lines[0][0] is not None else f" ({_math_at(label)})"))
-    return fig
-
-
-# ----------------------------------------------------------------------------------------
-# run
-
-
 def run(args) -> int:
     from ladrc_jax.cli import UsageError, load_gains_file, prepare_out
     from ladrc_jax.cli_files import arm_from_args, reference_from_args, start_gains
@@ -400,8 +123,9 @@ def run(args) -> int:
 
         jax.config.update("jax_enable_x64", True)
     import ladrc_jax as lj
-    from ladrc_jax.io import json_safe, save_figure, write_json
+    from ladrc_jax.io import json_safe, write_json
     from tuning import sweep as sw
+    from tuning.sweep_plots import write_figures
 
     out = prepare_out(args.out, args.force)
     specs = args.grid or list(DEFAULT_GRID)
@@ -435,28 +159,10 @@ def run(args) -> int:
     result.attrs["grid"] = specs
     sw.save_npz(result, out / "sweep.npz")
     sw.save_csv(result, out / "sweep.csv")
-    summary = summarise(result)
+    summary = sw.summarise(result)
     summary["wall_time_s"] = wall
-    figures = []
-    if not args.no_figures and not args.list:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        multi = _grid_axes(result)
-        if len(multi) >= 2:
-            figures.append(("heatmap.png", heatmap_figure(result)))
-        r = _squeeze(result)
-        wo = _wo_name(r.dims)
-        if wo is not None and wo != "wo_wc":
-            figures.append(("observer_error.png", observer_figure(result)))
-        if _wc_name(r.dims) is not None:
-            figures.append(("tracking_error.png", tracking_figure(result)))
-        for fname, fig in figures:
-            save_figure(fig, out / fname)
-            plt.close(fig)
-    summary["files"] = ["sweep.npz", "sweep.csv", "summary.json"] + [f for f, _ in figures]
+    figures = [] if args.no_figures or args.list else write_figures(result, out)
+    summary["files"] = ["sweep.npz", "sweep.csv", "summary.json"] + figures
     write_json(out / "summary.json", summary)
     if args.json:
         print(json.dumps(json_safe(summary), allow_nan=False))
@@ -484,6 +190,8 @@ def outside_lines(reasons: list) -> list:
 
 
 def _text(s: dict, out: Path) -> str:
+    from tuning import sweep as sw
+
     lines = [f"sweep over {' x '.join(s['dims'])} = {s['shape']} points"
              f" in {s['wall_time_s']:.1f} s; diverged {100 * s['diverged_fraction']:.1f} %"]
     lines += outside_lines(s["outside_assumptions"])
@@ -510,7 +218,7 @@ def _text(s: dict, out: Path) -> str:
     st = s["stability"]
     msg = (f"predicted unstable {100 * st['predicted_unstable_fraction']:.1f} %, diverged"
            f" {100 * s['diverged_fraction']:.1f} %, lost (diverged or error > "
-           f"{1e3 * LOST_ERROR_M:.0f} mm) {100 * st['lost_fraction']:.1f} %")
+           f"{1e3 * sw.LOST_ERROR_M:.0f} mm) {100 * st['lost_fraction']:.1f} %")
     for name in ("linear", "jacobian"):
         if f"{name}_vs_diverged_nonadjacent" in st:
             msg += (f"\n  boundary agreement, {name} prediction, on {st[f'{name}_n_nonadjacent']}"

@@ -9,7 +9,6 @@ baseline at the same rollout budget, evaluates the held-out scenarios and writes
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -20,27 +19,21 @@ import numpy as np
 
 CHECKPOINT = "checkpoint.npz"
 SEARCH_FACTOR = 1.5  # constrained search baseline: box x/÷ 1.5 around the feasible start
-_OBJECTIVES: dict = {}
-
-
-def _int_type(lo: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
-        if v < lo:
-            raise argparse.ArgumentTypeError(f"{text} is out of range; allowed integers >= {lo}")
-        return v
-    return parse
 
 
 def register(subparsers) -> None:
     """Add the `tune` parser to the ladrc-jax command line."""
-    from ladrc_jax.cli import ESO_HELP, nonneg_float, out_options, positive_float, scenario_epilog
+    from ladrc_jax.cli import (
+        ESO_HELP,
+        int_at_least,
+        nonneg_float,
+        out_options,
+        positive_float,
+        scenario_epilog,
+    )
     from ladrc_jax.cli_files import add_file_options
+    from ladrc_jax.loop import INTEGRATORS
     from ladrc_jax.observer import ESO_METHODS
-    from ladrc_jax.rollout import INTEGRATORS
     from tuning.objective import DEFAULT_SCENARIOS, TUNING_PLAN
 
     p = subparsers.add_parser(
@@ -55,19 +48,19 @@ def register(subparsers) -> None:
     p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), metavar="SPEC",
                    help="scenario set: NAME or NAME@PAYLOAD_KG, NAME listed below (default:"
                    " %(default)s)")
-    p.add_argument("--iterations", type=_int_type(1), default=200,
+    p.add_argument("--iterations", type=int_at_least(1), default=200,
                    help="optimiser iterations (default: %(default)s)")
     p.add_argument("--lr", type=positive_float, default=0.05,
                    help="Adam learning rate in log-gain units (default: %(default)s)")
-    p.add_argument("--seed", type=_int_type(0), default=0,
+    p.add_argument("--seed", type=int_at_least(0), default=0,
                    help="noise keys (seed + i) and baseline draws; held-out uses seed + 1000")
     p.add_argument("--baseline", choices=("random", "grid", "none"), default="random",
                    help="search baseline at the same rollout budget (default: %(default)s)")
-    p.add_argument("--pareto", type=_int_type(0), default=0, metavar="K",
+    p.add_argument("--pareto", type=int_at_least(0), default=0, metavar="K",
                    help="also tune K members over effort weights x0.1..x10 (0: off)")
-    p.add_argument("--pareto-iterations", type=_int_type(1), default=None, metavar="N",
+    p.add_argument("--pareto-iterations", type=int_at_least(1), default=None, metavar="N",
                    help="iterations of the Pareto run (default: --iterations)")
-    p.add_argument("--front-designs", type=_int_type(1), default=256, metavar="N",
+    p.add_argument("--front-designs", type=int_at_least(1), default=256, metavar="N",
                    help="with --pareto: random designs (x/÷ 3 around Table 1) on the tracking"
                    " vs envelope 1/Ms figure front.png (default: %(default)s)")
     add_file_options(p, gains=True)
@@ -110,7 +103,7 @@ def register(subparsers) -> None:
     p.add_argument("--armature", type=nonneg_float, nargs=2, metavar=("J1", "J2"),
                    default=None, help="reflected actuator inertia (kg m^2); 0 0 is the bare arm"
                    " (default: the armature that makes b = Table 1's b0 at theta2 = 90 deg)")
-    p.add_argument("--checkpoint-every", type=_int_type(1), default=10, metavar="N",
+    p.add_argument("--checkpoint-every", type=int_at_least(1), default=10, metavar="N",
                    help="save the run state every N iterations (default: %(default)s)")
     out_options(p, "tune_out")
     p.add_argument("--resume", action="store_true",
@@ -167,6 +160,7 @@ def run(args) -> int:
     from ladrc_jax.cli_files import arm_from_args, reference_from_args, start_gains
     from tuning import report as rp
     from tuning.baselines import grid_search, random_search
+    from tuning.cache import memoised
     from tuning.constraints import ConstraintError, Constraints
     from tuning.fit import default_optimizer, fit, rollouts_to_reach
     from tuning.objective import TUNING_PLAN, ObjectiveConfig, make_heldout, make_objective
@@ -182,24 +176,26 @@ def run(args) -> int:
     arm = arm_from_args(args)
     plan = TUNING_PLAN._replace(approach_time=args.approach_time,
                                 segment_time=args.segment_time)
-    config = ObjectiveConfig(integrator=args.integrator, eso=args.eso,
+    config = ObjectiveConfig(loop=lj.LoopOptions(integrator=args.integrator, eso=args.eso),
                              reduce="max" if args.robust else "mean")
     constraints = None if args.no_constraints else Constraints(
         min_phase_margin_deg=args.min_phase_margin or None, max_ms=args.max_ms,
         min_gain_margin_up_db=args.min_gain_margin_up,
         min_gain_margin_down_db=args.min_gain_margin_down,
         max_noise_to_torque=args.max_noise_gain, b_uncertainty=args.robust or 1.0)
-    key = (tuple(np.ravel(np.concatenate([np.ravel(np.asarray(x, float)) for x in arm
-                                          if x is not None]))),
-           tuple(args.scenarios), args.seed, plan, config, constraints, str(args.plan))
-    if key not in _OBJECTIVES:  # repeated runs in one process reuse the compiled objective
-        _OBJECTIVES.clear()
-        ref = reference_from_args(args, arm, config.dt,
-                                  lambda: lj.octagon_reference(arm, dt=config.dt, plan=plan))
+
+    def objectives():
+        dt = 1e-3
+        ref = reference_from_args(args, arm, dt,
+                                  lambda: lj.octagon_reference(arm, dt=dt, plan=plan))
         obj = make_objective(arm, scenarios=args.scenarios, seed=args.seed, plan=plan,
-                             config=config, constraints=constraints, reference=ref)
-        _OBJECTIVES[key] = {"objective": obj, "heldout": make_heldout(obj, args.seed + 1000)}
-    cached = _OBJECTIVES[key]
+                             config=config, dt=dt, constraints=constraints, reference=ref)
+        return {"objective": obj, "heldout": make_heldout(obj, args.seed + 1000)}
+
+    # repeated runs in one process reuse the objectives (and so their compiled programs)
+    key = (type(arm)(*(None if x is None else np.asarray(x, float) for x in arm)),
+           tuple(args.scenarios), args.seed, plan, config, constraints, str(args.plan))
+    cached = memoised("tune objectives", key, objectives)
     objective, heldout = cached["objective"], cached["heldout"]
     lad, pid = start_gains(args.gains)
     init = lad if args.controller == "ladrc" else pid
@@ -269,8 +265,7 @@ def run(args) -> int:
 
     initial_side = _side(objective, param, start)
     final_side = _side(objective, param, final)
-    sim = dict(dt=objective.config.dt, eso=objective.config.eso,
-               integrator=objective.config.integrator)
+    sim = dict(dt=objective.dt, options=objective.options)
     design = {"paper": rp.design_summary(arm, init, **sim),
               "final": rp.design_summary(arm, final, **sim)}
     h0, h1 = heldout.breakdown(start)["objective"], heldout.breakdown(final)["objective"]
@@ -288,8 +283,7 @@ def run(args) -> int:
             named["tuned PID"] = lj.PIDGains(**{k: np.asarray(v) for k, v in
                                                 pid_run["final"]["gains"].items()})
         rfront = robustness_front(arm, args.front_designs, seed=args.seed, named=named,
-                                  dt=objective.config.dt, integrator=objective.config.integrator,
-                                  eso=objective.config.eso)
+                                  dt=objective.dt, options=objective.options)
 
     figures = {"objective.png": rp.objective_figure(hist, base, f"{args.controller}: objective"),
                "gains.png": rp.gains_figure(hist, f"{args.controller}: gains"),
@@ -358,7 +352,7 @@ def run(args) -> int:
         "headline": _headline(design),
         "pid": pid_run,
         "config": {"scenarios": list(objective.names), "weights": objective.weights._asdict(),
-                   "objective": dataclasses.asdict(objective.config),
+                   "objective": dict(dataclasses.asdict(objective.config), dt=objective.dt),
                    "plan": objective.plan._asdict(), "n_steps": objective.n_steps,
                    "arm": {k: np.asarray(v, float).tolist() for k, v in arm._asdict().items()},
                    "lr": args.lr, "seed": args.seed, "resumed": bool(args.resume),
@@ -416,10 +410,9 @@ def _compare_pid(args, objective, setup, feasible_start, pid_gains) -> dict:
     hist = fit(objective, start, default_optimizer(args.lr), args.iterations, param=param,
                mode=args.mode, limit=limit, on_unstable="refuse")
     final = hist.final_gains
-    c = objective.config
     return {"final": _side(objective, param, final),
-            "design": design_summary(objective.arm, final, dt=c.dt, eso=c.eso,
-                                     integrator=c.integrator),
+            "design": design_summary(objective.arm, final, dt=objective.dt,
+                                     options=objective.options),
             "constraints": None if not hasattr(limit, "constraints")
             else _constraint_side(limit, final),
             "iterations": hist.iterations, "rollouts": float(hist.rollouts[-1])}
