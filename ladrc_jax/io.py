@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -63,5 +64,12 @@ def write_json(path: str | os.PathLike, obj: Any) -> Path:
 
 
 def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> Path:
-    """Save a matplotlib figure atomically as PNG."""
-    return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=dpi), mode="wb")
+    """Save a matplotlib figure atomically as PNG with a 256-colour palette: line plots have
+    few colours, so it looks the same at about a third of the size."""
+    from PIL import Image  # a dependency of matplotlib
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    buf.seek(0)
+    image = Image.open(buf).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT)
+    return atomic_write(path, lambda f: image.save(f, format="PNG", optimize=True), mode="wb")

@@ -39,3 +39,31 @@ def test_text_value_follows_the_json_convention():
         expected = {True: "true", False: "false"}.get(json_safe(v), "—")
         assert text_value(v) == expected, v
     assert text_value(0.12345, ".2f") == "0.12" and text_value("pid") == "pid"
+
+
+def test_save_figure_writes_a_small_palette_png_that_looks_the_same(tmp_path):
+    import io as _io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from PIL import Image
+
+    from ladrc_jax.io import save_figure
+
+    fig, ax = plt.subplots()
+    t = np.linspace(0, 10, 2000)
+    for k in range(4):
+        ax.plot(t, np.sin(t * (k + 1)), label=str(k))
+    ax.legend()
+    path = save_figure(fig, tmp_path / "f.png", dpi=80)
+    direct = _io.BytesIO()
+    fig.savefig(direct, format="png", dpi=80)
+    plt.close(fig)
+    saved = Image.open(path)
+    assert saved.mode == "P" and path.stat().st_size < len(direct.getvalue())
+    a = np.asarray(saved.convert("RGB"), float)
+    b = np.asarray(Image.open(direct).convert("RGB"), float)
+    assert a.shape == b.shape and np.mean(np.abs(a - b)) < 1.0  # of 255
