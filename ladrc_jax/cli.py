@@ -1,9 +1,13 @@
 """Command-line interface: ``ladrc-jax demo | simulate | ...``.
 
 Exit status: 0 success; 2 bad input: an argument, a file, an output directory that cannot be
-written (``ladrc_jax.errors.InputError``, a one-line message naming it); 1 a bug (the
-traceback is printed); 128 + N killed by signal N after saving what can be saved (130 for
-Ctrl-C, 143 for SIGTERM). Other packages add subcommands through the entry-point group
+written or that exists and is not empty without ``--force`` (``ladrc_jax.errors.InputError``,
+a one-line message naming it); 3 the simulation diverged (``simulate``: its metrics are then
+null and ``diverged`` true); 1 a bug (the traceback is printed); 128 + N killed by signal N
+after saving what can be saved (130 for Ctrl-C, 143 for SIGTERM). Every file and key written
+is listed in docs/outputs.md. With the environment variable ``LADRC_JAX_QUICK=1`` every
+command runs with short settings (fewer iterations and points, a shorter path): a smoke test
+of an installation, not results. Other packages add subcommands through the entry-point group
 ``ladrc_jax.commands``: each entry point is a function ``register(subparsers)`` that adds a
 parser and sets ``func=callable(args) -> int`` as its default.
 """
@@ -13,9 +17,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
-import time
+import textwrap
 from importlib.metadata import entry_points
 from pathlib import Path
 
@@ -24,7 +29,10 @@ import numpy as np
 from ladrc_jax.cli_files import add_file_options, arm_from_args, reference_from_args, start_gains
 from ladrc_jax.errors import InputError
 
-DEMO_SCENARIOS = ("nominal", "payload", "corner_steps", "edge_steps")
+EXIT_DIVERGED = 3
+# set to 1: every command runs with short settings (a smoke test of an installation);
+# each parser's ``quick`` default shortens its own arguments
+QUICK_ENV = "LADRC_JAX_QUICK"
 PAPER_TABLES = ("simulation", "experiment")
 LADRC_KEYS, PID_KEYS = ("wc", "wo", "b0"), ("kp", "ki", "kd")
 
@@ -33,11 +41,71 @@ class UsageError(InputError):
     """A bad command-line value; reported in one line with exit status 2."""
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """Descriptions and epilogs wrapped line by line, indented lines (tables of choices) kept
+    as written; every option with a default whose help does not already name it gets
+    "(default: ...)" appended."""
+
+    def _fill_text(self, text, width, indent):
+        return "\n".join(indent + line if line.startswith("  ") or not line.strip()
+                         else textwrap.fill(line, width, initial_indent=indent,
+                                            subsequent_indent=indent)
+                         for line in text.splitlines())
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if (action.default in (None, False, argparse.SUPPRESS) or not action.option_strings
+                or "default" in text):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
 class Parser(argparse.ArgumentParser):
     """ArgumentParser whose errors are one line on stderr and exit status 2."""
 
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message):  # noqa: D401
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def choices_epilog(title: str, rows: dict) -> str:
+    """A help epilog listing ``{name: one-line description}`` under ``title``."""
+    width = max(map(len, rows)) + 2
+    return "\n".join([f"{title}:"] + [f"  {k:<{width}}{v}" for k, v in rows.items()])
+
+
+def scenario_epilog() -> str:
+    """The ``--scenario`` names with what each switches on (``scenarios.describe``)."""
+    from ladrc_jax.scenarios import descriptions
+
+    return choices_epilog("scenarios (--scenario NAME)", descriptions())
+
+
+def out_options(p: argparse.ArgumentParser, default: str) -> None:
+    """``--out DIR`` and ``--force`` (overwrite the files of an existing directory)."""
+    p.add_argument("--out", type=Path, default=Path(default), metavar="DIR",
+                   help="output directory; an existing non-empty one is refused without"
+                   f" --force (default: {default})")
+    p.add_argument("--force", action="store_true",
+                   help="write into an existing --out directory, replacing its files")
+
+
+def prepare_out(out: Path, force: bool, resume: bool = False) -> Path:
+    """Create ``out`` and check that it can be written (``io.prepare_output_dir``); a
+    UsageError if it is a file, or an existing non-empty directory without ``force``
+    (``resume``: a run continued in its own directory)."""
+    from ladrc_jax.io import prepare_output_dir
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"argument --out: {out} exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not (force or resume):
+        raise UsageError(f"argument --out: {out} exists and is not empty; choose another"
+                         " --out or pass --force to replace its files")
+    return prepare_output_dir(out)
 
 
 def positive_float(text: str) -> float:
@@ -85,20 +153,34 @@ def int_at_least(lo: int):
     return parse
 
 
+ESO_HELP = ("observer discretisation: zoh (exact zero-order-hold current observer), euler"
+            " (forward Euler fed the current sample), euler_delayed (forward Euler that has"
+            " seen y only up to the previous sample, the paper's ode1)")
+
+
 def _sim_options(p: argparse.ArgumentParser) -> None:
     from ladrc_jax.loop import INTEGRATORS
     from ladrc_jax.observer import ESO_METHODS
 
     p.add_argument("--dt", type=positive_float, default=1e-3, help="control period (s)")
-    p.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="plant integrator")
-    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help="observer discretisation")
+    p.add_argument("--integrator", choices=INTEGRATORS, default="rk4",
+                   help="plant integrator: rk4 (classical Runge-Kutta), euler (explicit),"
+                   " semi_implicit (symplectic Euler)")
+    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help=ESO_HELP)
 
 
 def _add_demo(sub) -> None:
-    p = sub.add_parser("demo", help="reproduce the paper's simulation study (Table 1 gains)",
-                       description="Run nominal, payload, corner_steps and edge_steps with Table 1"
-                       " LADRC and PID; print a table, write metrics.json and figures.")
-    p.add_argument("--out", type=Path, default=Path("demo_out"), help="output directory")
+    from ladrc_jax.scenarios import descriptions
+    from ladrc_jax.study import DEMO_SCENARIOS
+
+    p = sub.add_parser(
+        "demo", help="reproduce the paper's simulation study (Table 1 gains)",
+        description="Run nominal, payload, corner_steps and edge_steps with Table 1 LADRC and"
+        " PID (ladrc_jax.paper_study); print a table, write DIR/metrics.json and, per scenario,"
+        " tracking_<scenario>.png and error_<scenario>.png (docs/outputs.md).",
+        epilog=choices_epilog("scenarios", {k: v for k, v in descriptions().items()
+                                            if k in DEMO_SCENARIOS}))
+    out_options(p, "demo_out")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     _sim_options(p)
     add_file_options(p, gains=True)
@@ -120,32 +202,42 @@ def gains_source(text: str):
 def _gain_options(p: argparse.ArgumentParser) -> None:
     """--controller --gains --wc --wo --b0 --kp --ki --kd --armature (simulate, analyze)."""
     p.add_argument("--controller", choices=("ladrc", "pid"), default=None,
-                   help="controller (default: the gains file's kind, else ladrc)")
+                   help="ladrc (LESO + state-error feedback, eq. 22-23) or pid (default: the"
+                   " gains file's kind, else ladrc)")
     p.add_argument("--gains", type=gains_source, default="simulation", metavar="SOURCE",
                    help="start from Table 1 (simulation), Table 3 (experiment), a gains TOML"
                    " file (docs/files.md; tune writes one) or a JSON file:"
                    ' {"wc": [..], "wo": [..], "b0": [..]} (or kp, ki, kd, tf for PID) or a'
-                   " tuning report.json (its final gains)")
+                   " tuning report.json (its final gains) (default: simulation)")
     two = dict(nargs=2, metavar=("J1", "J2"))
-    p.add_argument("--wc", type=positive_float, help="controller bandwidths (rad/s)", **two)
-    p.add_argument("--wo", type=positive_float, help="observer bandwidths (rad/s)", **two)
-    p.add_argument("--b0", type=nonzero_float, help="input gains (rad/s^2/(N m))", **two)
-    p.add_argument("--kp", type=nonneg_float, help="PID proportional gains (N m/rad)", **two)
-    p.add_argument("--ki", type=nonneg_float, help="PID integral gains (N m/(rad s))", **two)
-    p.add_argument("--kd", type=nonneg_float, help="PID derivative gains (N m s/rad)", **two)
-    p.add_argument("--armature", type=nonneg_float, help="reflected inertia (kg m^2)", **two)
+    for name, kind, what in (("wc", positive_float, "controller bandwidths (rad/s)"),
+                             ("wo", positive_float, "observer bandwidths (rad/s)"),
+                             ("b0", nonzero_float, "input gains (rad/s^2/(N m))"),
+                             ("kp", nonneg_float, "PID proportional gains (N m/rad)"),
+                             ("ki", nonneg_float, "PID integral gains (N m/(rad s))"),
+                             ("kd", nonneg_float, "PID derivative gains (N m s/rad)")):
+        p.add_argument(f"--{name}", type=kind, help=f"{what} (default: from --gains)", **two)
+    p.add_argument("--armature", type=nonneg_float, **two,
+                   help="reflected actuator inertia (kg m^2); 0 0 is the bare Table 2 arm"
+                   " (default: the armature that makes b = Table 1's b0 at theta2 = 90 deg)")
 
 
 def _add_simulate(sub) -> None:
     from ladrc_jax.scenarios import SCENARIOS
 
-    p = sub.add_parser("simulate", help="one rollout; prints metrics",
-                       description="Simulate one controller in one scenario and print metrics.")
+    p = sub.add_parser(
+        "simulate", help="one rollout; prints metrics",
+        description="Simulate one controller in one scenario on the default octagon and print"
+        " its metrics (keys in docs/outputs.md). A diverged run prints null metrics with"
+        f" diverged true and exits with status {EXIT_DIVERGED}.",
+        epilog=scenario_epilog())
     _gain_options(p)
     p.add_argument("--scenario", type=scenario_source(SCENARIOS), default="nominal",
-                   metavar="NAME|FILE", help=f"one of {', '.join(SCENARIOS)} or a scenario"
-                   " file (TOML, docs/files.md)")
-    p.add_argument("--payload", type=nonneg_float, help="tip payload (kg); overrides scenario")
+                   metavar="NAME|FILE", help="operating conditions: one of "
+                   + ", ".join(SCENARIOS) + " (listed below) or a scenario file (TOML,"
+                   " docs/files.md)")
+    p.add_argument("--payload", type=nonneg_float, metavar="KG",
+                   help="tip payload (kg); overrides the scenario's (default: the scenario's)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     _sim_options(p)
     add_file_options(p)
@@ -187,17 +279,22 @@ def _add_analyze(sub) -> None:
         " crossover (docs/margins.md).")
     _gain_options(p)
     p.add_argument("--dt", type=positive_float, default=1e-3, help="control period (s)")
-    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help="observer discretisation")
+    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help=ESO_HELP)
     p.add_argument("--payload", type=nonneg_float, nargs="+", metavar="KG",
                    default=[0.0, 0.75, 1.5], help="tip payloads (kg) (default 0 0.75 1.5)")
     p.add_argument("--theta2", type=finite_float, nargs="+", metavar="RAD",
                    help="elbow angles (rad) (default: 16 evenly spaced from the smallest to the"
                    " largest theta2 the default octagon reference visits, 0 included)")
-    p.add_argument("--out", type=Path, default=Path("analyze_out"),
-                   help="output directory (default analyze_out)")
+    out_options(p, "analyze_out")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     add_file_options(p)
-    p.set_defaults(func=run_analyze)
+    p.set_defaults(func=run_analyze, quick=_quick_analyze)
+
+
+def _quick_analyze(args) -> None:
+    """LADRC_JAX_QUICK: three elbow angles x the first and last payload."""
+    args.theta2 = (args.theta2 or [0.5, 1.45, 2.2])[:3]
+    args.payload = sorted({args.payload[0], args.payload[-1]})
 
 
 def build_parser() -> Parser:
@@ -326,14 +423,15 @@ def _gains_from_args(args):
 
 
 def _metric_lines(m: dict) -> str:
-    rows = []
-    for k, v in m.items():
-        rows.append(f"{k:>18}: {v}")
-    return "\n".join(rows)
+    """``key: value`` lines of a JSON-safe dict, values as in JSON (true, false, —)."""
+    from ladrc_jax.io import text_value
+
+    return "\n".join(f"{k:>18}: {text_value(v)}" for k, v in m.items())
 
 
 def run_simulate(args) -> int:
     import ladrc_jax as lj
+    from ladrc_jax.io import json_safe
 
     arm = arm_from_args(args)
     gains = _gains_from_args(args)
@@ -349,46 +447,14 @@ def run_simulate(args) -> int:
         scen = lj.scenario(args.scenario, **over)
     ref = reference_from_args(args, arm, args.dt)
     out = lj.simulate(arm, gains, ref, scen, dt=args.dt, integrator=args.integrator, eso=args.eso)
-    m = lj.tracking_metrics(out)
-    m = {"controller": args.controller, "scenario": str(args.scenario), **m}
+    m = json_safe({"controller": args.controller, "scenario": str(args.scenario),
+                   **lj.tracking_metrics(out)})
     if m["diverged"]:
-        print(f"ladrc-jax: warning: the simulation diverged at t = {m['diverged_time_s']:.3f} s;"
-              " error metrics are reported as null", file=sys.stderr)
-    if args.json:
-        from ladrc_jax.io import json_safe
-
-        print(json.dumps(json_safe(m), allow_nan=False))
-    else:
-        print(_metric_lines(m))
-    return 0
-
-
-def _table(results: dict) -> str:
-    head = (f"{'scenario':<14}{'controller':<11}{'rms (mm)':>10}{'max (mm)':>10}"
-            f"{'max>0.2s':>10}{'rms x':>9}{'rms y':>9}{'rms u (Nm)':>12}  diverged")
-    lines = [head, "-" * len(head)]
-    for scen, by_ctrl in results.items():
-        for ctrl, m in by_ctrl.items():
-            after = m.get("max_error_after_start_m")
-            after = "-" if after is None else f"{after * 1e3:.4f}"
-            lines.append(f"{scen:<14}{ctrl:<11}{m['rms_error_m'] * 1e3:>10.4f}"
-                         f"{m['max_error_m'] * 1e3:>10.4f}{after:>10}{m['rms_x_m'] * 1e3:>9.4f}"
-                         f"{m['rms_y_m'] * 1e3:>9.4f}{m['rms_torque_Nm']:>12.4f}  {m['diverged']}")
-    return "\n".join(lines)
-
-
-START_WINDOW_S = 0.2  # the singular-start escape is over by then (docs/model.md)
-
-
-def _start_split(out) -> dict:
-    """Max Cartesian error (m) in the first ``START_WINDOW_S`` and after it (None if the run
-    diverged), so that a table shows whether the start sets the maximum."""
-    if bool(out.diverged):
-        return {"max_error_start_m": None, "max_error_after_start_m": None}
-    e = np.linalg.norm(np.asarray(out.x) - np.asarray(out.x_ref), axis=-1)
-    first = np.asarray(out.t) < START_WINDOW_S
-    return {"max_error_start_m": float(e[first].max()),
-            "max_error_after_start_m": float(e[~first].max())}
+        print(f"ladrc-jax simulate: the simulation diverged at t = {m['diverged_time_s']:.3f} s"
+              f" (a joint error beyond pi rad); its metrics are null, exit status"
+              f" {EXIT_DIVERGED}", file=sys.stderr)
+    print(json.dumps(m, allow_nan=False) if args.json else _metric_lines(m))
+    return EXIT_DIVERGED if m["diverged"] else 0
 
 
 def run_demo(args) -> int:
@@ -396,56 +462,37 @@ def run_demo(args) -> int:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from tqdm import tqdm
 
-    import ladrc_jax as lj
-    from ladrc_jax.io import prepare_output_dir, save_figure, write_json
-    from ladrc_jax.plots import error_figure, tracking_figure
+    from ladrc_jax.io import json_safe, save_figure, write_json
+    from ladrc_jax.study import paper_study, study_table
 
-    prepare_output_dir(args.out)
-    t0 = time.perf_counter()
+    out = prepare_out(args.out, args.force)
     arm = arm_from_args(args)
-    ref = reference_from_args(args, arm, args.dt)
     lad, pid = start_gains(args.gains)
-    title = {"simulation": "Table 1", "experiment": "Table 3"}.get(str(args.gains),
+    label = {"simulation": "Table 1", "experiment": "Table 3"}.get(str(args.gains),
                                                                    Path(args.gains).name)
-    results, figures = {}, []
-    for name in tqdm(DEMO_SCENARIOS, desc="demo", unit="scenario", file=sys.stderr,
-                     disable=None):
-        scen = lj.scenario(name)
-        runs = {label: lj.simulate(arm, g, ref, scen, dt=args.dt, integrator=args.integrator,
-                                   eso=args.eso) for label, g in (("LADRC", lad), ("PID", pid))}
-        results[name] = {k: {**lj.tracking_metrics(v), **_start_split(v)}
-                         for k, v in runs.items()}
-        events = np.asarray(scen.dist_t) if np.size(scen.dist_t) else None
-        figures.append((f"tracking_{name}.png",
-                        tracking_figure(runs, f"{name}: {title} LADRC vs PID", events)))
-        figures.append((f"error_{name}.png", error_figure(runs, f"{name}: |error|", events)))
-    out = args.out
-    for fname, fig in figures:
+    reference = None if args.plan is None else reference_from_args(args, arm, args.dt)
+    study = paper_study(arm, {"LADRC": lad, "PID": pid}, reference=reference, dt=args.dt,
+                        integrator=args.integrator, eso=args.eso, label=label, progress=True)
+    for fname, fig in study.figures.items():
         save_figure(fig, out / fname)
         plt.close(fig)
-    meta = {"gains": {"LADRC": lad._asdict(), "PID": pid._asdict()}, "dt": args.dt,
-            "integrator": args.integrator, "eso": args.eso, "arm": arm._asdict(),
-            "gains_source": str(args.gains), "plan": None if args.plan is None else str(args.plan),
-            "wall_time_s": time.perf_counter() - t0}
-    write_json(out / "metrics.json", {"results": results, "config": meta})
+    config = {**study.config, "gains_source": str(args.gains),
+              "plan_file": None if args.plan is None else str(args.plan)}
+    write_json(out / "metrics.json", {"results": study.results, "config": config})
     if args.json:
-        from ladrc_jax.io import json_safe
-
-        print(json.dumps(json_safe(results), allow_nan=False))
+        print(json.dumps(json_safe(study.results), allow_nan=False))
     else:
-        print(_table(results))
-        print(f"\nwrote {out / 'metrics.json'} and {len(figures)} figures in {out}/"
-              f" ({meta['wall_time_s']:.1f} s)")
+        print(study_table(study.results))
+        print(f"\nwrote {out / 'metrics.json'} and {len(study.figures)} figures in {out}/"
+              f" ({study.config['wall_time_s']:.1f} s)")
     return 0
 
 
-
-
-
 def _fmt(v, spec):
-    return "-" if v is None else format(v, spec)
+    from ladrc_jax.io import text_value
+
+    return text_value(v, spec)
 
 
 WORST_ROWS = (("upper gain margin (dB)", "gain_margin_up_db", "+.2f", "none (unbounded)"),
@@ -453,9 +500,9 @@ WORST_ROWS = (("upper gain margin (dB)", "gain_margin_up_db", "+.2f", "none (unb
               ("phase margin (deg)", "phase_margin_deg", ".2f", "no gain crossover"),
               ("delay margin (ms)", "delay_margin_s", ".3f", "no gain crossover"),
               ("delay margin (samples)", "delay_margin_samples", ".2f", "no gain crossover"),
-              ("peak sensitivity Ms", "ms", ".3f", "-"),
-              ("noise -> torque (N m/rad)", "noise_to_torque", ".4g", "-"),
-              ("spectral radius", "radius", ".5f", "-"))
+              ("peak sensitivity Ms", "ms", ".3f", "—"),
+              ("noise -> torque (N m/rad)", "noise_to_torque", ".4g", "—"),
+              ("spectral radius", "radius", ".5f", "—"))
 
 
 def _analyze_text(report, out: Path) -> str:
@@ -509,14 +556,14 @@ def _run_analyze(args) -> int:
     import matplotlib.pyplot as plt
 
     from ladrc_jax.analysis import analyze_with_figures
-    from ladrc_jax.io import json_safe, prepare_output_dir, save_figure, write_json
+    from ladrc_jax.io import json_safe, save_figure, write_json
     from ladrc_jax.plots import margin_figures
 
     if args.dt > 0.05:
         raise UsageError(f"argument --dt: {args.dt} is out of range; allowed (0, 0.05]")
     arm = arm_from_args(args)
     gains = _gains_from_args(args)
-    prepare_output_dir(args.out)
+    out = prepare_out(args.out, args.force)
     reference = None if args.plan is None else reference_from_args(args, arm, args.dt)
     if (args.controller == "ladrc" and args.eso == "zoh"
             and not np.allclose(np.asarray(gains.alpha, float), (3.0, 3.0, 1.0))):
@@ -529,7 +576,6 @@ def _run_analyze(args) -> int:
                              "theta2_source": "--theta2" if args.theta2 else
                              f"--plan {args.plan}" if args.plan else
                              "default octagon reference (margins.envelope)"})
-    out = args.out
     kind = args.controller.upper()
     title = f"{kind} ({source}{', eso ' + args.eso if kind == 'LADRC' else ''})"
     for name, fig in margin_figures(curves, title).items():
@@ -554,6 +600,8 @@ def main(argv=None) -> int:
     from ladrc_jax.compile_cache import cli_compilation_cache
 
     cli_compilation_cache()  # before the first compilation (README: compilation cache)
+    if os.environ.get(QUICK_ENV, "0") not in ("", "0") and getattr(args, "quick", None):
+        args.quick(args)
     try:
         return int(args.func(args) or 0)
     except InputError as exc:  # bad input of any kind; other exceptions are bugs

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
 import tempfile
 from pathlib import Path
 from typing import Any, Callable
+
+import numpy as np
 
 from ladrc_jax.errors import InputError
 
@@ -63,6 +66,16 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
+def text_value(v: Any, spec: str = "") -> str:
+    """A value as the text tables print it, in the JSON convention: ``true`` / ``false``
+    for booleans and ``—`` where the JSON has ``null`` (None, inf, NaN)."""
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if v is None or (isinstance(v, (float, np.floating)) and not math.isfinite(v)):
+        return "—"
+    return format(v, spec)
+
+
 def write_json(path: str | os.PathLike, obj: Any) -> Path:
     """Write ``obj`` as indented strict JSON, atomically."""
     text = json.dumps(json_safe(obj), indent=2, allow_nan=False)
@@ -70,5 +83,12 @@ def write_json(path: str | os.PathLike, obj: Any) -> Path:
 
 
 def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> Path:
-    """Save a matplotlib figure atomically as PNG."""
-    return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=dpi), mode="wb")
+    """Save a matplotlib figure atomically as PNG with a 256-colour palette: line plots have
+    few colours, so it looks the same at about a third of the size."""
+    from PIL import Image  # a dependency of matplotlib
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    buf.seek(0)
+    image = Image.open(buf).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT)
+    return atomic_write(path, lambda f: image.save(f, format="PNG", optimize=True), mode="wb")

@@ -37,24 +37,44 @@ from pathlib import Path
 
 import numpy as np
 
+DEFAULT_GRID = ("wo=50:1500:64", "wc=5:200:64")
+QUICK_POINTS = 3  # LADRC_JAX_QUICK: values per axis
+
 
 def register(subparsers) -> None:
     """Add the `sweep` parser to the ladrc-jax command line."""
-    from ladrc_jax.cli import int_at_least, nonneg_float, positive_float
+    from ladrc_jax.cli import (
+        ESO_HELP,
+        choices_epilog,
+        int_at_least,
+        nonneg_float,
+        out_options,
+        positive_float,
+        scenario_epilog,
+    )
     from ladrc_jax.cli_files import add_file_options
     from ladrc_jax.loop import INTEGRATORS
     from ladrc_jax.observer import ESO_METHODS
     from ladrc_jax.scenarios import SCENARIOS
+    from tuning.axis_labels import axis_help
+    from tuning.sweep import AXES
 
     p = subparsers.add_parser(
         "sweep", help="vectorised grid sweep: errors, theorem bounds, stability region",
         description="Sweep gains / scenario fields over a grid, check Theorems 1-2 and the"
-        " predicted stability boundary; write arrays (npz, csv), summary.json and figures.")
+        " predicted stability boundary; write arrays (npz, csv), summary.json and figures"
+        " (docs/outputs.md). A check outside a theorem's assumptions (b0 != b, noise, a torque"
+        " limit, pulses, an Euler observer, wo T > 0.6, float32) is printed as such.",
+        epilog=choices_epilog("grid axes (--grid NAME=LO:HI:N, log-spaced for wc, wo, b0 and"
+                              " their per-joint forms, linear otherwise; or NAME=V1,V2,...)",
+                              {a: axis_help(a) for a in AXES}) + "\n\n" + scenario_epilog())
     p.add_argument("--grid", action="append", metavar="NAME=LO:HI:N", default=None,
-                   help="an axis (repeatable); default wo=50:1500:64 and wc=5:200:64")
+                   help="an axis (repeatable; names listed below; lin: or log: before LO"
+                   f" chooses the spacing) (default: {' and '.join(DEFAULT_GRID)})")
     p.add_argument("--list", action="store_true", help="zip the axes instead of a grid")
-    p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
-    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help="observer discretisation")
+    p.add_argument("--scenario", choices=SCENARIOS, default="nominal", metavar="NAME",
+                   help="base scenario, one of: " + ", ".join(SCENARIOS) + " (listed below)")
+    p.add_argument("--eso", choices=ESO_METHODS, default="zoh", help=ESO_HELP)
     p.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="plant integrator")
     p.add_argument("--dt", type=positive_float, default=None,
                    help="control period (s); default 0.001")
@@ -72,14 +92,30 @@ def register(subparsers) -> None:
     p.add_argument("--float64", action="store_true",
                    help="compute in float64 (recommended for the theorem checks: float32"
                    " round-off of q, ~2e-7 rad, acts like measurement noise on the observer)")
-    p.add_argument("--out", type=Path, default=Path("sweep_out"), help="output directory")
+    out_options(p, "sweep_out")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-figures", action="store_true", help="write arrays only")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, quick=quick)
+
+
+def _quick_axis(spec: str) -> str:
+    """An axis spec cut to at most ``QUICK_POINTS`` values (left as is if malformed)."""
+    name, _, rhs = spec.partition("=")
+    if "," in rhs:
+        return f"{name}={','.join(rhs.split(',')[:QUICK_POINTS])}"
+    head, _, n = rhs.rpartition(":")
+    return f"{name}={head}:{min(int(n), QUICK_POINTS)}" if head and n.isdigit() else spec
+
+
+def quick(args) -> None:
+    """LADRC_JAX_QUICK: at most 3 values per axis, a 2.7 s octagon, 2 Jacobian samples."""
+    args.grid = [_quick_axis(s) for s in (args.grid or DEFAULT_GRID)]
+    args.segment_time = args.segment_time or 0.3
+    args.jacobian_samples = min(args.jacobian_samples, 2)
 
 
 def run(args) -> int:
-    from ladrc_jax.cli import UsageError, load_gains_file
+    from ladrc_jax.cli import UsageError, load_gains_file, prepare_out
     from ladrc_jax.cli_files import arm_from_args, reference_from_args, start_gains
 
     if args.float64:
@@ -87,11 +123,11 @@ def run(args) -> int:
 
         jax.config.update("jax_enable_x64", True)
     import ladrc_jax as lj
-    from ladrc_jax.io import json_safe, prepare_output_dir, write_json
+    from ladrc_jax.io import json_safe, write_json
     from tuning import sweep as sw
     from tuning.sweep_plots import write_figures
 
-    specs = args.grid or ["wo=50:1500:64", "wc=5:200:64"]
+    specs = args.grid or list(DEFAULT_GRID)
     try:
         axes = [sw.parse_axis(s) for s in specs]
     except lj.InputError as exc:
@@ -112,7 +148,7 @@ def run(args) -> int:
                                                        lj.LADRCGains):
         raise UsageError(f"argument --gains: {args.gains} holds PID gains; sweep takes LADRC"
                          " gains")
-    prepare_output_dir(args.out)
+    out = prepare_out(args.out, args.force)
     t0 = time.perf_counter()
     result = sw.sweep(axes, mode="list" if args.list else "grid", arm=arm, gains=gains,
                       scenario=args.scenario, plan=plan, reference=reference, dt=dt, eso=args.eso,
@@ -121,7 +157,6 @@ def run(args) -> int:
     wall = time.perf_counter() - t0
     result.attrs["wall_time_s"] = wall
     result.attrs["grid"] = specs
-    out = args.out
     sw.save_npz(result, out / "sweep.npz")
     sw.save_csv(result, out / "sweep.csv")
     summary = sw.summarise(result)
@@ -136,29 +171,50 @@ def run(args) -> int:
     return 0
 
 
+def _values(a, spec: str) -> str:
+    """A nested list of numbers as text, ``—`` where there is none (null, NaN)."""
+    from ladrc_jax.io import text_value
+
+    if isinstance(a, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_values(v, spec) for v in a) + "]"
+    return text_value(None if a is None else float(a), spec)
+
+
+def outside_lines(reasons: list) -> list:
+    """Text lines saying that the sweep lies outside the theorems' assumptions, and how."""
+    if not reasons:
+        return []
+    return (["outside the assumptions of Theorems 1-2 (continuous time, b0 = b, y = q, no"
+             " torque limit, bounded df/dt); their checks below count only the points inside:"]
+            + [f"  - {r}" for r in reasons])
+
+
 def _text(s: dict, out: Path) -> str:
     from tuning import sweep as sw
 
     lines = [f"sweep over {' x '.join(s['dims'])} = {s['shape']} points"
              f" in {s['wall_time_s']:.1f} s; diverged {100 * s['diverged_fraction']:.1f} %"]
-    t1 = s["theorem1"]
-    lines.append(f"Theorem 1: all six observer errors below sigma_i at "
-                 f"{100 * t1['all_below_fraction']:.1f} % of {t1['n_points']} regime points;"
-                 f" max err/sigma (joint x i) = {np.round(t1['max_ratio'], 3).tolist()}")
-    t2 = s["theorem2"]
-    lines.append(f"Theorem 2 (restarted at steady_start): |e1|, |e2| below the bound at "
-                 f"{100 * t2['all_below_fraction']:.1f} % of {t2['n_points']} regime points;"
-                 f" max err/bound (joint x i) = {np.round(t2['max_ratio'], 3).tolist()}")
+    lines += outside_lines(s["outside_assumptions"])
+    for key, name, what, ratio in (
+            ("theorem1", "Theorem 1", "all six observer errors below sigma_i", "err/sigma"),
+            ("theorem2", "Theorem 2 (restarted at steady_start)", "|e1|, |e2| below the bound",
+             "err/bound")):
+        t = s[key]
+        if not t["n_points"]:
+            lines.append(f"{name}: not checked, no point of the sweep lies in its regime")
+            continue
+        lines.append(f"{name}: {what} at {100 * t['all_below_fraction']:.1f} % of"
+                     f" {t['n_points']} regime points; max {ratio} (joint x i) ="
+                     f" {_values(t['max_ratio'], '.3g')}")
     for name, m in s["monotonicity"].items():
         lines.append(f"monotone in {name}: RMS error {100 * m['rms_error_monotone_fraction']:.1f}"
-                     f" % (failures {m['rms_error_failures']}), observer z3 error"
+                     f" % (failures {json.dumps(m['rms_error_failures'])}), observer z3 error"
                      f" {100 * m['observer_z3_monotone_fraction']:.1f} %"
-                     f" (failures {m['observer_z3_failures']})")
+                     f" (failures {json.dumps(m['observer_z3_failures'])})")
     if "observer_slopes" in s:
         o = s["observer_slopes"]
         lines.append(f"log-log slopes of observer errors vs wo (joint x i) at {o['at']}, "
-                     f"wo in {np.round(o['fit_range'], 1).tolist()}:"
-                     f" {np.round(o['slopes'], 2).tolist()}")
+                     f"wo in {_values(o['fit_range'], '.1f')}: {_values(o['slopes'], '.2f')}")
     st = s["stability"]
     msg = (f"predicted unstable {100 * st['predicted_unstable_fraction']:.1f} %, diverged"
            f" {100 * s['diverged_fraction']:.1f} %, lost (diverged or error > "

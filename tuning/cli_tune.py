@@ -23,7 +23,14 @@ SEARCH_FACTOR = 1.5  # constrained search baseline: box x/÷ 1.5 around the feas
 
 def register(subparsers) -> None:
     """Add the `tune` parser to the ladrc-jax command line."""
-    from ladrc_jax.cli import int_at_least, nonneg_float, positive_float
+    from ladrc_jax.cli import (
+        ESO_HELP,
+        int_at_least,
+        nonneg_float,
+        out_options,
+        positive_float,
+        scenario_epilog,
+    )
     from ladrc_jax.cli_files import add_file_options
     from ladrc_jax.loop import INTEGRATORS
     from ladrc_jax.observer import ESO_METHODS
@@ -33,10 +40,14 @@ def register(subparsers) -> None:
         "tune", help="gradient-based tuning of LADRC / PID gains",
         description="Tune controller gains by gradient descent (optax) on a differentiable"
         " objective over a scenario set, compare with random or grid search at an equal"
-        " rollout budget, and write DIR/report.json with figures.")
-    p.add_argument("--controller", choices=("ladrc", "pid"), default="ladrc")
+        " rollout budget, and write DIR/report.json, DIR/checkpoint.npz and figures"
+        " (docs/outputs.md). Every rollout of the set carries 0.1 mrad sensor noise.",
+        epilog=scenario_epilog())
+    p.add_argument("--controller", choices=("ladrc", "pid"), default="ladrc",
+                   help="tune LADRC (wc, wo, b0) or PID (kp, ki, kd)")
     p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), metavar="SPEC",
-                   help="scenario set: NAME or NAME@PAYLOAD_KG (default: %(default)s)")
+                   help="scenario set: NAME or NAME@PAYLOAD_KG, NAME listed below (default:"
+                   " %(default)s)")
     p.add_argument("--iterations", type=int_at_least(1), default=200,
                    help="optimiser iterations (default: %(default)s)")
     p.add_argument("--lr", type=positive_float, default=0.05,
@@ -88,15 +99,26 @@ def register(subparsers) -> None:
                    " %(default)s; the paper's plan uses 1)")
     p.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="plant integrator")
     p.add_argument("--eso", choices=ESO_METHODS, default="zoh",
-                   help="observer discretisation (sets the stability limit too)")
+                   help=ESO_HELP + "; it sets the stability limit too")
     p.add_argument("--armature", type=nonneg_float, nargs=2, metavar=("J1", "J2"),
-                   default=None, help="reflected actuator inertia (kg m^2); 0 0 is the bare arm")
+                   default=None, help="reflected actuator inertia (kg m^2); 0 0 is the bare arm"
+                   " (default: the armature that makes b = Table 1's b0 at theta2 = 90 deg)")
     p.add_argument("--checkpoint-every", type=int_at_least(1), default=10, metavar="N",
                    help="save the run state every N iterations (default: %(default)s)")
-    p.add_argument("--out", type=Path, default=Path("tune_out"), help="output directory")
-    p.add_argument("--resume", action="store_true", help=f"continue from DIR/{CHECKPOINT}")
+    out_options(p, "tune_out")
+    p.add_argument("--resume", action="store_true",
+                   help=f"continue from DIR/{CHECKPOINT} (in the existing --out)")
     p.add_argument("--json", action="store_true", help="print report.json to stdout")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, quick=quick)
+
+
+def quick(args) -> None:
+    """LADRC_JAX_QUICK: a 1.1 s path, 2 iterations, a 4-design front, Euler plant."""
+    args.approach_time, args.segment_time = 0.3, 0.1
+    args.iterations = min(args.iterations, 2)
+    args.pareto_iterations = 1 if args.pareto else args.pareto_iterations
+    args.front_designs = min(args.front_designs, 4)
+    args.integrator = "euler"
 
 
 def _gains_text(param, gains) -> str:
@@ -130,9 +152,8 @@ def _preflight(args, out: Path, ckpt: Path) -> None:
     """Refusals that need no computation, before any: repeated scenarios, a checkpoint that
     cannot be resumed (schema, mode, iterations) or that a fresh run would replace, an
     output directory that cannot be written."""
-    from ladrc_jax.cli import UsageError
+    from ladrc_jax.cli import UsageError, prepare_out
     from ladrc_jax.errors import InputError
-    from ladrc_jax.io import prepare_output_dir
     from tuning.fit import check_fresh, check_resume
     from tuning.objective import check_unique
 
@@ -143,8 +164,8 @@ def _preflight(args, out: Path, ckpt: Path) -> None:
     if args.resume:
         check_resume(ckpt, args.mode, args.iterations)
     else:
-        check_fresh(ckpt, force=getattr(args, "force", False))
-    prepare_output_dir(out)
+        check_fresh(ckpt, force=args.force)
+    prepare_out(out, args.force, resume=args.resume)
 
 
 def run(args) -> int:
@@ -178,8 +199,6 @@ def _run(args, bar, t0) -> int:
     out = Path(args.out)
     ckpt = out / CHECKPOINT
     _preflight(args, out, ckpt)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"argument --out: {str(out)!r} exists and is not a directory")
     arm = arm_from_args(args)
     plan = TUNING_PLAN._replace(approach_time=args.approach_time,
                                 segment_time=args.segment_time)
@@ -443,7 +462,9 @@ def _front_dict(f) -> dict:
 
 
 def _fmt(x, spec=".4g"):
-    return "n/a" if x is None else format(x, spec)
+    from ladrc_jax.io import text_value
+
+    return text_value(x, spec)
 
 
 def _summary(r: dict, out: Path) -> str:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from tuning.assumptions import outside_assumptions
 from tuning.sweep_io import SweepResult
 
 __all__ = ["REGIME", "CAUSES", "SLOPE_MIN_POINTS", "LOST_ERROR_M", "loglog_slope", "increases",
@@ -263,7 +264,8 @@ def observer_slopes(result, wo_axis: str, idx: tuple) -> dict:
 
 
 def summarise(result) -> dict:
-    """Checks of a sweep: Theorem 1, monotonicity and its attribution, slopes, stability."""
+    """Checks of a sweep: Theorems 1-2, where it leaves their assumptions, monotonicity and
+    its attribution, slopes, stability."""
     r = squeeze(result)
     d = r.data
     out: dict = {"dims": list(r.dims), "shape": list(r.shape), "attrs": r.attrs}
@@ -271,6 +273,7 @@ def summarise(result) -> dict:
     for name, check in (("theorem1", theorem1_check), ("theorem2", theorem2_check)):
         out[name] = {k: v if isinstance(v, (str, dict)) else np.asarray(v).tolist()
                      for k, v in check(r).items()}
+    out["outside_assumptions"] = outside_assumptions(r)
     wo, wc = wo_axis_name(r.dims), wc_axis_name(r.dims)
     mono = {}
     for name in (wo, wc):

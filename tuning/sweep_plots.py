@@ -19,6 +19,18 @@ from tuning.sweep_axes import axis_spacing
 
 __all__ = ["heatmap_figure", "observer_figure", "tracking_figure", "write_figures"]
 
+def _math_at(label: str) -> str:
+    """``"wc=32.6"`` as ``"$\\omega_c$ = 32.6"`` (a figure's fixed-axis note)."""
+    from tuning.axis_labels import AXES_TABLE
+
+    parts = []
+    for item in filter(None, label.split(", ")):
+        name, _, value = item.partition("=")
+        sym = AXES_TABLE[name][1] if name in AXES_TABLE else rf"\mathrm{{{name}}}"
+        parts.append(f"${sym}$ = {value}")
+    return ", ".join(parts)
+
+
 def heatmap_figure(result):
     """RMS error over the first two multi-valued axes, with the rho = 1 contours."""
     import matplotlib.pyplot as plt
@@ -31,41 +43,49 @@ def heatmap_figure(result):
     x, y = r.coords[xa], r.coords[ya]
     rms = np.asarray(r.data["rms_error_m"][sel], float) * 1e3
     div = r.data["diverged"][sel] > 0.5
-    fig, ax = plt.subplots(figsize=(7.5, 6), layout="constrained")
-    Z = np.where(div | ~np.isfinite(rms), np.nan, np.log10(np.maximum(rms, 1e-12)))
+    from matplotlib.colors import LogNorm
+    from matplotlib.patches import Patch
+
+    from tuning.axis_labels import axis_label
+
+    fig, ax = plt.subplots(figsize=(7.5, 6.4), layout="constrained")
+    Z = np.where(div | ~np.isfinite(rms), np.nan, np.maximum(rms, 1e-12))
     cmap = plt.get_cmap("viridis").with_extremes(bad="0.75")
-    mesh = ax.pcolormesh(x, y, Z, shading="nearest", cmap=cmap)
-    fig.colorbar(mesh, ax=ax, label="log10 RMS Cartesian error (mm); grey: diverged")
+    mesh = ax.pcolormesh(x, y, Z, shading="nearest", cmap=cmap,
+                         norm=LogNorm() if np.any(np.isfinite(Z)) else None)
+    fig.colorbar(mesh, ax=ax, label="RMS Cartesian error (mm)")
     rho = np.max(r.data["rho_linear"][sel], axis=-1)
-    handles = []
+    handles = [Patch(color="0.75", label="diverged")] if np.any(div) else []
     if np.nanmin(rho) < 1 < np.nanmax(rho):
         ax.contour(x, y, rho, levels=[1.0], colors="w", linestyles="--", linewidths=1.5)
-        handles.append(Line2D([], [], color="w", ls="--", label="linear loop rho = 1"))
+        handles.append(Line2D([], [], color="w", ls="--",
+                              label=r"linear loop: spectral radius $\rho = 1$"))
     rl = r.data["rho_loop"][sel]
     if np.all(np.isfinite(rl)) and np.min(rl) < 1 < np.max(rl):
         ax.contour(x, y, rl, levels=[1.0], colors="r", linewidths=1.5)
-        handles.append(Line2D([], [], color="r", label="step Jacobian rho = 1"))
+        handles.append(Line2D([], [], color="r", label=r"nonlinear step Jacobian: $\rho = 1$"))
     for a, name in ((ax.set_xscale, xa), (ax.set_yscale, ya)):
         if axis_spacing(name) == "log":
             a("log")
-    ax.set_xlabel(xa)
-    ax.set_ylabel(ya)
-    if handles:
-        leg = ax.legend(handles=handles, loc="lower right", fontsize=8, facecolor="0.3")
-        for t in leg.get_texts():
-            t.set_color("w")
+    ax.set_xlabel(axis_label(xa))
+    ax.set_ylabel(axis_label(ya))
+    if handles:  # below the axes: inside it would hide cells
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8,
+                   facecolor="0.45", labelcolor="w")
     fixed = [f"{d}={result.coords[d][0]:.4g}" for d in result.dims
              if d != "point" and len(result.coords[d]) == 1]
-    at = ", ".join([f"{d}={r.coords[d][i]:.4g}" for d, i in zip(r.dims[2:], extra, strict=True)]
-                   + fixed)
-    ax.set_title(f"RMS error, eso={r.attrs.get('eso')}, scenario={r.attrs.get('scenario')}"
-                 + (f" ({at})" if at else ""))
+    at = _math_at(", ".join([f"{d}={r.coords[d][i]:.4g}"
+                             for d, i in zip(r.dims[2:], extra, strict=True)] + fixed))
+    ax.set_title(f"RMS error, {r.attrs.get('eso')} observer, scenario {r.attrs.get('scenario')}"
+                 + (f"\n({at})" if at else ""))
     return fig
 
 
 def observer_figure(result):
     """Measured steady observer errors vs wo (log-log) with the Theorem 1 bound."""
     import matplotlib.pyplot as plt
+
+    from tuning.assumptions import outside_assumptions
 
     r = squeeze(result)
     wo = wo_axis_name(r.dims)
@@ -75,18 +95,22 @@ def observer_figure(result):
     ok = r.data["diverged"][idx] < 0.5
     slopes = observer_slopes(r, wo, idx)["slopes"]
     fig, axes = plt.subplots(1, 3, figsize=(13, 4), layout="constrained")
-    units = ("rad", "rad/s", "rad/s^2")
+    units = ("rad", "rad/s", "rad/s$^2$")
     for i, ax in enumerate(axes):
         for j, c in ((0, "tab:blue"), (1, "tab:red")):
             ax.loglog(x[ok, j], err[ok, j, i], "o-", ms=3, color=c,
                       label=f"joint {j + 1} measured (slope {slopes[j][i]:.2f})")
-            ax.loglog(x[ok, j], sig[ok, j, i], "--", color=c, label=f"joint {j + 1} bound (38)")
-        ax.set_xlabel("wo (rad/s)")
-        ax.set_ylabel(f"max |xi~{i + 1}| ({units[i]})")
-        ax.set_title(f"i = {i + 1} (eq. 38: O(wo^-{3 - i}))")
+            ax.loglog(x[ok, j], sig[ok, j, i], "--", color=c,
+                      label=rf"joint {j + 1} bound $\sigma_{i + 1}$ (38)")
+        ax.set_xlabel(r"$\omega_o$ (rad/s)")
+        ax.set_ylabel(rf"max $|\tilde\xi_{i + 1}|$ ({units[i]}), $t \geq T_1$")
+        ax.set_title(rf"$i = {i + 1}$ (eq. 38: $O(\omega_o^{{-{3 - i}}})$)")
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
-    fig.suptitle(f"Theorem 1: steady observer error vs wo ({label})")
+    outside = outside_assumptions(r)
+    note = (f"\noutside its assumptions: {'; '.join(o.split(' (')[0] for o in outside)}"
+            if outside else "")
+    fig.suptitle(rf"Theorem 1: steady observer error vs $\omega_o$ ({_math_at(label)}){note}")
     return fig
 
 
@@ -99,7 +123,7 @@ def tracking_figure(result):
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
     if "wo_wc" in r.dims:
         k = r.dims.index("wo_wc")
-        lines = [(i, f"wo/wc={v:g}") for i, v in enumerate(r.coords["wo_wc"])]
+        lines = [(i, rf"$\omega_o/\omega_c$ = {v:g}") for i, v in enumerate(r.coords["wo_wc"])]
     else:
         lines = [(None, "")]
     colors = plt.get_cmap("viridis")(np.linspace(0, 0.9, len(lines)))
@@ -118,20 +142,17 @@ def tracking_figure(result):
             e = r.data["track_err_max"][idx][:, j, 0]
             ax.loglog(x[ok], e[ok], "o-", ms=3, color=col, label=f"measured {label}")
             ax.loglog(x[ok], r.data["lambda_paper"][idx][ok, j, 0], ":", color=col,
-                      label=f"eq. (55) lambda_1 {label}")
+                      label=rf"eq. (55) $\lambda_1$ {label}")
             ax.loglog(x[ok], r.data["lambda_steady"][idx][ok, j, 0], "--", color=col,
                       label=f"from (46) {label}")
     for j, ax in enumerate(axes):
-        ax.set_xlabel("wc (rad/s)")
-        ax.set_ylabel(f"max |e1| joint {j + 1} (rad), t >= T1")
+        ax.set_xlabel(r"$\omega_c$ (rad/s)")
+        ax.set_ylabel(rf"max $|e_1|$, joint {j + 1} (rad), $t \geq T_1$")
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=6)
-    fig.suptitle("Theorem 2: tracking error vs wc" + ("" if lines[0][0] is not None
-                                                        else f" ({label})"))
+    fig.suptitle(r"Theorem 2: tracking error vs $\omega_c$" + (
+        "" if lines[0][0] is not None else f" ({_math_at(label)})"))
     return fig
-
-
-# run
 
 
 def write_figures(result, out) -> list:
