@@ -62,9 +62,12 @@ def test_batched_numpy_loop_equals_single_runs(ref):
     assert np.abs(q[:, 1] - q[:, 2]).max() > 1e-6
 
 
-def test_scipy_loop_is_the_continuous_limit_of_simulate(ref):
+def test_scipy_loop_is_the_continuous_limit_of_simulate():
     """solve_ivp integrates the same ZOH loop exactly; simulate's RK4 converges to it at
-    fourth order as its substeps grow."""
+    fourth order as its substeps grow. (On the paper's escape, whose acceleration step keeps
+    RK4's error above round-off; on the smooth default start one RK4 step is already exact
+    to about 1e-14.)"""
+    ref = lj.octagon_reference(ARM, dt=1e-3, plan=PLAN, escape="paper")
     s = lj.scenario("corner_steps", plan=PLAN)
     m = 400
     q, u = bl.scipy_loop(bl.make_spec(ARM, LADRC, s), *_args(ref, m), method="DOP853",

@@ -40,9 +40,12 @@ def test_a_bug_keeps_its_traceback(monkeypatch):
 
 
 def test_every_documented_dt_runs_and_too_many_steps_exit_2(capsys):
-    assert cli.main(["simulate", "--dt", "0.05", "--json"]) == 0  # the CLIK gain adapts
+    # the CLIK gain adapts, so the reference is planned; Table 1's wo = 500 rad/s cannot run
+    # at 50 ms (wo T = 25), and a diverged run exits 3 with null metrics
+    rc = cli.main(["simulate", "--dt", "0.05", "--json"])
     m = json.loads(capsys.readouterr().out)
-    assert m["diverged"] in (True, False)
+    assert rc == (3 if m["diverged"] else 0)
+    assert m["diverged"] is True and m["rms_error_m"] is None
     assert cli.main(["simulate", "--dt", "1e-9"]) == 2
     err = capsys.readouterr().err
     assert "steps; allowed at most" in err and len(err.strip().splitlines()) == 1
