@@ -52,8 +52,9 @@ def test_difference_equations_reproduce_simulate(ref, eso):
     np.testing.assert_allclose(ex.run_difference_equations(c, y, r, rd, rdd), u_sim,
                                rtol=0, atol=1e-9)
     # the transfer-function form has the controller's integrator (a pole at z = 1) and
-    # coefficients ~3e3: rounding accumulates to ~1e-8 N m over 2700 samples of up to 770 N m
-    scale = np.abs(u_sim).max()
+    # coefficients ~3e3 acting on angles ~1 rad: rounding accumulates to ~1e-8 N m over 2700
+    # samples, whatever the torque's size (5e-8 N m bounds it)
+    scale = 500.0
     np.testing.assert_allclose(ex.run_transfer_functions(c, y, r, rd, rdd), u_sim,
                                rtol=0, atol=1e-10 * scale)
     # the start at rest at y_0: shifting y and r by a constant changes no torque
