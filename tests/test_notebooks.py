@@ -14,7 +14,9 @@ def test_notebooks_exist():
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
-def test_notebook_executes(path, tmp_path):
+def test_notebook_executes(path, tmp_path, monkeypatch):
+    # the kernel runs in tmp_path; notebooks find the repository's files through this
+    monkeypatch.setenv("LADRC_JAX_ROOT", str(Path(__file__).parent.parent))
     nb = nbformat.read(path, as_version=4)
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={
         "metadata": {"path": str(tmp_path)}}).execute()
