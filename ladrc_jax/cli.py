@@ -101,8 +101,8 @@ def prepare_out(out: Path, force: bool, resume: bool = False) -> Path:
 
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise UsageError(f"argument --out: {str(out)!r} is not a writable directory (a file"
-                         " of that name exists)")
+        raise UsageError(f"argument --out: {str(out)!r} is not a writable directory (it exists"
+                         " and is not a directory)")
     if out.is_dir() and any(out.iterdir()) and not (force or resume):
         raise UsageError(f"argument --out: {out} exists and is not empty; choose another"
                          " --out or pass --force to replace its files")
