@@ -42,6 +42,7 @@ from ladrc_jax.planner import (
                                 clik_reference,
                                 octagon_reference,
                                 quintic_coefficients,
+                                time_warp,
 )
 
 __version__ = "0.1.0"

@@ -535,6 +535,7 @@ OCTAGON_KEYS = (  # key, unit, shape, bounds
     ("segment_time", "s", (), dict(lo=0.0, lo_open=True)),
     ("hold_time", "s", (), dict(lo=0.0)),
     ("start_angle", "rad", (), {}),
+    ("start_ramp", "s", (), dict(lo=0.0)),
 )
 
 

@@ -75,6 +75,11 @@ class OctagonPlan(NamedTuple):
     segment_time : duration of each octagon edge (s). Default 1.
     hold_time : rest at the end (s). Default 0.5.
     start_angle : polar angle of the first vertex about the centre (rad); -pi/2 = bottom.
+    start_ramp : time T_s (s) over which the path's rate rises from rest (``time_warp``).
+        Default 0.25: the reference follows the path at sigma(t), starts at rest and every
+        later time of the plan moves by the lag T_s / 2 = 0.125 s (``corner_times``,
+        ``edge_times``, ``duration``). 0: the path's own timing from t = 0 (the escape
+        leaves A at the paper's rate c2, a velocity step for an arm at rest).
     """
 
     center: tuple[float, float] = (0.0, -0.3)
@@ -83,6 +88,11 @@ class OctagonPlan(NamedTuple):
     segment_time: float = 1.0
     hold_time: float = 0.5
     start_angle: float = -np.pi / 2
+    start_ramp: float = 0.25
+
+    def lag(self) -> float:
+        """Delay (s) of the plan's times from the start ramp, T_s / 2 (``warp_lag``)."""
+        return warp_lag(self.start_ramp)
 
     def vertices(self) -> np.ndarray:
         """(8, 2) octagon vertices (m), counter-clockwise from the first one."""
@@ -92,14 +102,14 @@ class OctagonPlan(NamedTuple):
 
     def corner_times(self) -> np.ndarray:
         """(9,) times at which the end effector rests at a vertex (s)."""
-        return self.approach_time + np.arange(9) * self.segment_time
+        return self.lag() + self.approach_time + np.arange(9) * self.segment_time
 
     def edge_times(self) -> np.ndarray:
         """(8,) times at which the end effector passes the middle of each edge (s)."""
-        return self.approach_time + (np.arange(8) + 0.5) * self.segment_time
+        return self.lag() + self.approach_time + (np.arange(8) + 0.5) * self.segment_time
 
     def duration(self) -> float:
-        return self.approach_time + 8 * self.segment_time + self.hold_time
+        return self.lag() + self.approach_time + 8 * self.segment_time + self.hold_time
 
 
 def quintic_coefficients(t0, tf, p0, pf, v0=0.0, a0=0.0, vf=0.0, af=0.0) -> np.ndarray:
@@ -216,44 +226,48 @@ def _solve2(J, c):
                       (J[0, 0] * c[1] - J[1, 0] * c[0]) / det])
 
 
-def _clik_velocity(arm, q, p, v, alpha):
-    """CLIK joint velocity of eq. (15): J(q)^-1 (v + alpha (p - fk(q)))."""
-    return _solve2(jacobian(arm, q), v + alpha * (p - forward_kinematics(arm, q)))
+def _clik_velocity(arm, q, p, v, r, alpha):
+    """CLIK joint velocity of eq. (15): J(q)^-1 (v + r alpha (p - fk(q))), r = d sigma / dt
+    of the time warp (1 without one; ``v`` is the warped path's velocity)."""
+    return _solve2(jacobian(arm, q), v + r * alpha * (p - forward_kinematics(arm, q)))
 
 
-def _paper_velocity(arm, q, p, v, alpha, delta, c2):
+def _paper_velocity(arm, q, p, v, r, alpha, delta, c2):
     """Eq. (15) with the paper's escape of eq. (13): inside |theta2 - 2k pi| <= delta,
-    theta2_dot = c2 and theta1_dot from the x row of eq. (9)."""
-    cmd = v + alpha * (p - forward_kinematics(arm, q))
+    theta2_dot = r c2 and theta1_dot from the x row of eq. (9) (r as in ``_clik_velocity``)."""
+    cmd = v + r * alpha * (p - forward_kinematics(arm, q))
     J = jacobian(arm, q)
     near = jnp.abs(wrap_angle(q[1])) <= delta
     safe = jnp.where(near, jnp.eye(2, dtype=J.dtype), J)
-    esc1 = (cmd[0] - J[0, 1] * c2) / J[0, 0]
-    return jnp.where(near, jnp.stack([esc1, c2 + 0.0 * esc1]), _solve2(safe, cmd))
+    esc1 = (cmd[0] - J[0, 1] * r * c2) / J[0, 0]
+    return jnp.where(near, jnp.stack([esc1, r * c2 + 0.0 * esc1]), _solve2(safe, cmd))
 
 
 def _clik_scan(velocity, q0, rows, dt):
-    """RK4 of qd = velocity(q, p, v) along the path rows; (q, qd, qdd) at each step.
+    """RK4 of qd = velocity(q, p, v, r) along the path rows; (q, qd, qdd) at each step.
 
-    ``rows`` = (p, v, a) at t_k, (p, v) at t_k + dt/2 and (p, v) at t_k + dt, time-first.
-    The acceleration is the exact derivative of the velocity along the flow: the jvp of
-    ``velocity`` in (q, p, v) with tangents (qd, v, a).
+    ``rows`` = (p, v, a, r, dr) at t_k, (p, v, r) at t_k + dt/2 and at t_k + dt, time-first
+    (r, dr: d sigma / dt and d2 sigma / dt2 of the time warp). The acceleration is the exact
+    derivative of the velocity along the flow: the jvp of ``velocity`` in (q, p, v, r) with
+    tangents (qd, v, a, dr).
     """
     def step(q, row):
-        p0, v0, a0, ph, vh, p1, v1 = row
-        w, wdot = jax.jvp(velocity, (q, p0, v0), (velocity(q, p0, v0), v0, a0))
-        k2 = velocity(q + dt / 2 * w, ph, vh)
-        k3 = velocity(q + dt / 2 * k2, ph, vh)
-        k4 = velocity(q + dt * k3, p1, v1)
+        p0, v0, a0, r0, dr0, ph, vh, rh, p1, v1, r1 = row
+        w, wdot = jax.jvp(velocity, (q, p0, v0, r0), (velocity(q, p0, v0, r0), v0, a0, dr0))
+        k2 = velocity(q + dt / 2 * w, ph, vh, rh)
+        k3 = velocity(q + dt / 2 * k2, ph, vh, rh)
+        k4 = velocity(q + dt * k3, p1, v1, r1)
         return q + dt / 6 * (w + 2 * k2 + 2 * k3 + k4), (q, w, wdot)
 
     return jax.lax.scan(step, q0, rows)[1]
 
 
-def _rows(P, V, A, k0: int, n: int):
+def _rows(P, V, A, k0: int, n: int, dt, start_ramp: float):
     """Per-step rows of ``_clik_scan`` for steps k0 .. n - 1 from half-step tables."""
     i = 2 * jnp.arange(k0, n)
-    return P[i], V[i], A[i], P[i + 1], V[i + 1], P[i + 2], V[i + 2]
+    _, R, dR = time_warp(jnp.arange(2 * n + 1) * (dt / 2), start_ramp)
+    return (P[i], V[i], A[i], R[i], dR[i], P[i + 1], V[i + 1], R[i + 1], P[i + 2], V[i + 2],
+            R[i + 2])
 
 
 def ik_branch(arm: ArmParams, p, elbow):
@@ -266,38 +280,76 @@ def ik_branch(arm: ArmParams, p, elbow):
     return jnp.stack([t1, t2], axis=-1)
 
 
-def _blend(arm, q0, P, V, A, kb: int, dt, c2, ramp_time: float):
+def time_warp(t, start_ramp: float):
+    """The time scaling sigma(t) of a start from rest and its first two derivatives.
+
+    d sigma / dt = S(t / T_s) (``septic_step``) rises from 0 to 1 over [0, T_s], T_s =
+    ``start_ramp``, so sigma and its first three derivatives vanish at t = 0 and, after T_s,
+    sigma(t) = t - T_s / 2: a path followed as p(sigma(t)) starts from rest with no jump of
+    its acceleration or jerk, and runs T_s / 2 behind p(t) from T_s on. T_s = 0: sigma = t.
+
+    Parameters
+    ----------
+    t : (...) times (s).
+    start_ramp : T_s (s), >= 0.
+
+    Returns
+    -------
+    sigma (s), d sigma / dt (1), d2 sigma / dt2 (1/s), each shaped like ``t``.
+    """
+    t = jnp.asarray(t)
+    if start_ramp == 0:
+        return t, jnp.ones_like(t), jnp.zeros_like(t)
+    return _ramp(t, start_ramp)
+
+
+def warp_lag(start_ramp: float) -> float:
+    """The lag (s) of the warped path behind the plan once d sigma / dt = 1: the integral
+    of 1 - d sigma / dt over [0, T_s], T_s / 2 (``time_warp``)."""
+    return float(start_ramp) / 2
+
+
+def _chain(f, df, d2f, s, ds, d2s):
+    """f(sigma(t)) and its time derivatives from df/dsigma, d2f/dsigma2, sigma', sigma''."""
+    return f, df * ds, d2f * ds**2 + df * d2s
+
+
+def _blend(arm, q0, P, V, A, kb: int, dt, c2, ramp_time: float, blend_time, start_ramp: float):
     """The smooth escape from a singular start at samples k = 0 .. kb.
 
-    q(t) = q_e(t) + S(t / T) (q_ik(t) - q_e(t)), T = kb dt, S = ``septic_step``, where
-    q_e(t) = q0 + t w_e is the paper's escape (theta2_dot = c2, theta1_dot from the
-    tangential row of eq. 9 at q0) and q_ik(t) the inverse kinematics of the path on the
-    branch sign(c2) (plus the whole turns 2k pi that q0 carries), with qd_ik = J^-1 v and
-    qdd_ik = J^-1 (a - J_dot qd_ik) (eq. 10-11). ``ramp_time`` > 0 replaces q_e by
-    q0 + E(t) w_e, whose rate rises from rest to w_e over ramp_time (``_ramp``).
-    q, qd, qdd are the closed-form derivatives; at t = 0, where J is singular, every term
-    carrying q_ik has the factor S(0) = S'(0) = S''(0) = 0 and is dropped.
+    In the plan's own time s: q(s) = q_e(s) + S(s / T) (q_ik(s) - q_e(s)), T = ``blend_time``,
+    S = ``septic_step``, where q_e(s) = q0 + s w_e is the paper's escape (theta2_dot = c2,
+    theta1_dot from the tangential row of eq. 9 at q0) and q_ik(s) the inverse kinematics of
+    the path on the branch sign(c2) (plus the whole turns 2k pi that q0 carries), with
+    qd_ik = J^-1 v and qdd_ik = J^-1 (a - J_dot qd_ik) (eq. 10-11). ``ramp_time`` > 0
+    replaces q_e by q0 + E(s) w_e, whose rate rises from rest to w_e over ramp_time
+    (``_ramp``). The reference is q(sigma(t)) (``time_warp`` with ``start_ramp``; the tables
+    P, V, A are the warped path already), and kb is the first sample with sigma >= T.
+    q, qd, qdd are the closed-form time derivatives; at t = 0, where J is singular, every
+    term carrying q_ik has the factor S(0) = S'(0) = S''(0) = 0 and is dropped.
     """
     L = arm.l1 + arm.l2
     s12, c12 = jnp.sin(q0[0] + q0[1]), jnp.cos(q0[0] + q0[1])
     w_e = jnp.stack([(c12 * V[0, 0] + s12 * V[0, 1] - arm.l2 * c2) / L, c2])
     k = jnp.arange(kb + 1)
     t = (k * dt)[:, None]
-    if ramp_time > 0:
-        E, dE, d2E = _ramp(t, ramp_time)
-    else:
-        E, dE, d2E = t, jnp.ones_like(t), jnp.zeros_like(t)
-    pos = (k > 0)[:, None]
-    p = jnp.where(pos, P[2 * k], P[2 * kb])  # a regular point stands in at t = 0 (masked)
+    warp = time_warp(t, start_ramp)
+    E, dE, d2E = _chain(*_ramp(warp[0], ramp_time), *warp) if ramp_time > 0 else warp
+    # Where the path is still on the outer circle to round-off (t = 0, and the first few
+    # microseconds of a warped start), J is singular: a regular point stands in there and
+    # the terms carrying q_ik are dropped (their weights S, S', S'' are below 1e-12 there).
+    reach = jnp.linalg.norm(P[2 * k], axis=-1)
+    pos = ((k > 0) & (reach < L * (1 - 1e-12)))[:, None]
+    p = jnp.where(pos, P[2 * k], P[2 * kb])
     v, a = jnp.where(pos, V[2 * k], 0.0), jnp.where(pos, A[2 * k], 0.0)
     q_ik = ik_branch(arm, p, jnp.sign(c2)) + (q0 - wrap_angle(q0))  # q0's turns
     J = jacobian(arm, q_ik)
     qd_ik = jax.vmap(_solve2)(J, v)
     jdot_qd = jnp.einsum("kij,kj->ki", jacobian_dot(arm, q_ik, qd_ik), qd_ik)
     qdd_ik = jax.vmap(_solve2)(J, a - jdot_qd)
-    T = kb * dt
-    S, dS, d2S = _step_derivatives(t / T)
-    S, dS, d2S = (jnp.where(pos, x, 0.0) for x in (S, dS / T, d2S / T**2))
+    T = blend_time
+    S, dS, d2S = _step_derivatives(warp[0] / T)
+    S, dS, d2S = (jnp.where(pos, x, 0.0) for x in _chain(S, dS / T, d2S / T**2, *warp))
     q_e, qd_e, qdd_e = q0 + E * w_e, dE * w_e, d2E * w_e
     gap, dgap = q_ik - q_e, qd_ik - qd_e
     q = q_e + S * gap
@@ -306,20 +358,21 @@ def _blend(arm, q0, P, V, A, kb: int, dt, c2, ramp_time: float):
     return q, qd, qdd
 
 
-@partial(jax.jit, static_argnames=("n", "kb", "escape", "ramp_time"))
-def _reference(arm, P, V, A, q0, dt, alpha, delta, c2, n, kb, escape, ramp_time):
+@partial(jax.jit, static_argnames=("n", "kb", "escape", "ramp_time", "start_ramp"))
+def _reference(arm, P, V, A, q0, dt, alpha, delta, c2, blend_time, n, kb, escape, ramp_time,
+               start_ramp):
     if escape == "paper":
         vel = partial(_paper_velocity, arm, alpha=alpha, delta=delta, c2=c2)
     else:
         vel = partial(_clik_velocity, arm, alpha=alpha)
     if kb == 0:
-        q, qd, qdd = _clik_scan(vel, q0, _rows(P, V, A, 0, n), dt)
+        q, qd, qdd = _clik_scan(vel, q0, _rows(P, V, A, 0, n, dt, start_ramp), dt)
     else:
         kb = min(kb, n - 1)
-        blend = _blend(arm, q0, P, V, A, kb, dt, c2, ramp_time)
+        blend = _blend(arm, q0, P, V, A, kb, dt, c2, ramp_time, blend_time, start_ramp)
         if n - 1 > kb:  # CLIK from the inverse kinematics at t = T, where the blend ends
             start = ik_branch(arm, P[2 * kb], jnp.sign(c2)) + (q0 - wrap_angle(q0))
-            clik = _clik_scan(vel, start, _rows(P, V, A, kb, n), dt)
+            clik = _clik_scan(vel, start, _rows(P, V, A, kb, n, dt, start_ramp), dt)
             q, qd, qdd = (jnp.concatenate([b[:-1], c]) for b, c in zip(blend, clik,
                                                                         strict=True))
         else:
@@ -337,7 +390,7 @@ def clik_alpha(dt: float) -> float:
 def clik_reference(arm: ArmParams, dt: float, P, V, A, *, q0=None, elbow: int | None = None,
                    alpha: float | None = None, delta: float = 0.05, c2: float = 1.0,
                    blend_time: float = 0.15, ramp_time: float = 0.0,
-                   escape: str = "blend") -> Reference:
+                   escape: str = "blend", start_ramp: float = 0.0) -> Reference:
     """Joint reference of a sampled Cartesian path by CLIK (eq. 15), RK4 at the period.
 
     The integration runs in float64 whatever JAX's default dtype (``ladrc_jax.precision``)
@@ -364,6 +417,10 @@ def clik_reference(arm: ArmParams, dt: float, P, V, A, *, q0=None, elbow: int | 
         kinematics of the path over [0, T], CLIK after; "paper": eq. (13) as printed,
         theta2_dot = c2 while in the band, CLIK after (the reference acceleration jumps
         where theta2 leaves the band).
+    start_ramp : T_s (s) of the time warp that starts the path from rest (``time_warp``),
+        0 for none. P, V, A must be the warped path (``path_tables(..., start_ramp)``); the
+        blend then runs in the plan's time sigma(t) (it ends where sigma = blend_time), so
+        the reference is the unwarped one at sigma(t).
 
     Returns
     -------
@@ -377,18 +434,19 @@ def clik_reference(arm: ArmParams, dt: float, P, V, A, *, q0=None, elbow: int | 
     check_range("delta", delta, 0.0, 0.5)
     check_range("blend_time", blend_time, 0.0, lo_open=False)
     check_range("ramp_time", ramp_time, 0.0, lo_open=False)
+    check_range("start_ramp", start_ramp, 0.0, lo_open=False)
     c2 = float(check_finite("c2", check_shape("c2", c2, ())))
     if c2 == 0:
         raise InputError("c2=0 is out of range; allowed c2 != 0 (rad/s), it escapes theta2 = 0")
     out_dtype = jnp.result_type(float)
     with float64():
         ref = _clik_float64(arm, dt, P, V, A, q0, elbow, alpha, delta, c2, blend_time,
-                            ramp_time, escape)
+                            ramp_time, escape, float(start_ramp))
     return Reference(*(jnp.asarray(a, out_dtype) for a in ref))
 
 
 def _clik_float64(arm, dt, P, V, A, q0, elbow, alpha, delta, c2, blend_time, ramp_time,
-                  escape) -> Reference:
+                  escape, start_ramp) -> Reference:
     """``clik_reference`` after its checks, inside the float64 context (numpy arrays)."""
     dtype = jnp.float64
     arm = jax.tree_util.tree_map(lambda f: jnp.asarray(f, dtype), arm)
@@ -401,13 +459,19 @@ def _clik_float64(arm, dt, P, V, A, q0, elbow, alpha, delta, c2, blend_time, ram
     if singular and escape == "blend" and kb < 2:
         raise InputError(f"blend_time={blend_time} is out of range; allowed >= 2 dt = {2 * dt}"
                          " (the start is singular)")
+    blend_time = kb * dt
+    if kb and start_ramp > 0:  # the first sample whose plan time sigma reaches blend_time
+        sigma = np.asarray(time_warp(np.arange(n + 1) * dt, start_ramp)[0])
+        kb = int(np.argmax(sigma >= blend_time * (1 - 1e-12))) if sigma[-1] >= blend_time \
+            else n
     if kb and kb < n and abs(float(wrap_angle(ik_branch(arm, P[2 * kb], elbow)[1]))) <= delta:
         raise InputError(f"blend_time={blend_time}: the path is still within delta={delta} rad"
                          " of the singular set when the escape ends; allowed a longer"
                          " blend_time or a path that leaves the singular start sooner")
     ref = _reference(arm, P, V, A, q0, jnp.asarray(dt, dtype), jnp.asarray(alpha, dtype),
-                     jnp.asarray(delta, dtype), jnp.asarray(c2, dtype), n, kb, escape,
-                     float(ramp_time))
+                     jnp.asarray(delta, dtype), jnp.asarray(c2, dtype),
+                     jnp.asarray(blend_time, dtype), n, kb, escape, float(ramp_time),
+                     start_ramp)
     _check_band(ref, delta, kb if escape == "blend" else None)
     return Reference(*(np.asarray(a) for a in ref))
 
@@ -426,10 +490,18 @@ def _check_band(ref: Reference, delta: float, kb: int | None) -> None:
                          " finite); allowed paths that stay clear of the singular circles")
 
 
-def path_tables(fn, n: int, dt: float):
-    """(P, V, A) of ``fn(t) -> (p, v, a)`` at the half steps t = j dt / 2, j = 0 .. 2n."""
+def path_tables(fn, n: int, dt: float, start_ramp: float = 0.0):
+    """(P, V, A) of ``fn(t) -> (p, v, a)`` at the half steps t = j dt / 2, j = 0 .. 2n.
+
+    With ``start_ramp`` = T_s > 0, of the warped path p(sigma(t)) (``time_warp``): position
+    p(sigma), velocity v(sigma) sigma', acceleration a(sigma) sigma'^2 + v(sigma) sigma''.
+    """
     t = jnp.arange(2 * n + 1, dtype=jnp.result_type(float)) * (dt / 2)
-    return fn(t)
+    if start_ramp == 0:
+        return fn(t)
+    s, ds, d2s = (x[:, None] for x in time_warp(t, start_ramp))
+    p, v, a = fn(s[:, 0])
+    return _chain(p, v, a, s, ds, d2s)
 
 
 def check_path(arm: ArmParams, plan: OctagonPlan, margin: float) -> None:
@@ -460,13 +532,15 @@ def check_path(arm: ArmParams, plan: OctagonPlan, margin: float) -> None:
 def check_plan(plan: OctagonPlan, dt: float) -> OctagonPlan:
     """Validate an ``OctagonPlan`` for control period ``dt`` (s); returns it unchanged."""
     check_finite("plan.center", check_shape("plan.center", plan.center, (2,)))
-    for f in ("radius", "approach_time", "segment_time", "hold_time", "start_angle"):
+    for f in ("radius", "approach_time", "segment_time", "hold_time", "start_angle",
+              "start_ramp"):
         check_shape(f"plan.{f}", getattr(plan, f), ())
     check_finite("plan.start_angle", plan.start_angle)
     check_range("plan.radius", plan.radius, 0.0)
     for f in ("approach_time", "segment_time"):
         check_range(f"plan.{f}", getattr(plan, f), dt, lo_open=False)
     check_range("plan.hold_time", plan.hold_time, 0.0, lo_open=False)
+    check_range("plan.start_ramp", plan.start_ramp, 0.0, lo_open=False)
     return plan
 
 
@@ -511,9 +585,10 @@ def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
     with float64():  # the path tables too: t = j dt / 2 in float32 is off by ~1e-7 s
         path = tuple(jnp.asarray(a, dtype=jnp.float64) for a in (coef, t0, t1))
         P, V, A = (np.asarray(x) for x in path_tables(lambda t: cartesian_path(t, *path), n,
-                                                      dt))
+                                                      dt, plan.start_ramp))
     return clik_reference(arm, dt, P, V, A, q0=np.zeros(2), alpha=alpha, delta=delta,
-                          c2=c2, blend_time=blend_time, ramp_time=ramp_time, escape=escape)
+                          c2=c2, blend_time=blend_time, ramp_time=ramp_time, escape=escape,
+                          start_ramp=plan.start_ramp)
 
 
 def check_reference(ref: Reference) -> Reference:

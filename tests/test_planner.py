@@ -24,6 +24,12 @@ def ref():
     return lj.octagon_reference(ARM, dt=1e-3)
 
 
+@pytest.fixture(scope="module")
+def moving_start():
+    """The default plan without the start ramp: the escape leaves A at the paper's rate."""
+    return lj.octagon_reference(ARM, dt=1e-3, plan=lj.OctagonPlan(start_ramp=0.0))
+
+
 def test_cartesian_path_visits_a_then_octagon_vertices(ref):
     plan = lj.OctagonPlan()
     t = np.asarray(ref.t)
@@ -55,10 +61,10 @@ def test_clik_agrees_with_analytic_inverse_kinematics(ref):
     assert err[after].max() < 1e-7
 
 
-def test_singular_start_escape(ref):
+def test_singular_start_escape(moving_start):
     """The escape starts at the paper's rate (theta2_dot = c2, theta1_dot from the x row at A)
     and stays on the theta2 > 0 branch that c2 > 0 picks."""
-    q, qd = np.asarray(ref.q), np.asarray(ref.qd)
+    q, qd = np.asarray(moving_start.q), np.asarray(moving_start.qd)
     np.testing.assert_allclose(q[0], 0.0)
     np.testing.assert_allclose(qd[0], [-ARM.l2 / (ARM.l1 + ARM.l2), 1.0], rtol=1e-12)
     assert np.all(q[1:, 1] > 0)
@@ -68,16 +74,18 @@ def test_reference_acceleration_has_no_jump(ref):
     """Default plan: max |qdd_r(k+1) - qdd_r(k)| < 1 rad/s^2 per 1 ms step; the paper's
     escape as printed jumps by 40.6 rad/s^2 where theta2 leaves |theta2| <= 0.05."""
     assert np.abs(np.diff(np.asarray(ref.qdd), axis=0)).max() < 1.0
-    paper = lj.octagon_reference(ARM, dt=1e-3, escape="paper")
+    paper = lj.octagon_reference(ARM, dt=1e-3, escape="paper",
+                                 plan=lj.OctagonPlan(start_ramp=0.0))
     jump = np.abs(np.diff(np.asarray(paper.qdd), axis=0))
     assert 40.0 < jump.max() < 41.5
     k = int(np.argmax(jump.max(axis=1)))
     assert abs(paper.q[k, 1]) <= 0.05 < abs(paper.q[k + 1, 1])
 
 
-def test_blend_keeps_the_y_row_and_hands_over_to_clik(ref):
+def test_blend_keeps_the_y_row_and_hands_over_to_clik(moving_start):
     """The reference tip leaves the path by at most 0.05 mm during the escape and follows it
     after the blend (0.15 s) as CLIK does; escape and paper agree at A."""
+    ref = moving_start
     err = np.linalg.norm(np.asarray(lj.forward_kinematics(ARM, ref.q) - ref.x), axis=1)
     assert err.max() < 5e-5
     assert err[150:].max() < 1e-7
@@ -114,7 +122,7 @@ def _approach():
 
 def test_reference_length_and_dt():
     r = lj.octagon_reference(ARM, dt=2e-3, plan=SHORT_PLAN)
-    assert r.t.shape == (int(round(2.7 / 2e-3)) + 1,)
+    assert r.t.shape == (int(round((2.7 + SHORT_PLAN.start_ramp / 2) / 2e-3)) + 1,)
     np.testing.assert_allclose(np.diff(r.t), 2e-3)
     assert all(a.shape == (r.t.shape[0], 2) for a in (r.q, r.qd, r.qdd, r.x, r.xd, r.xdd))
 
@@ -177,7 +185,7 @@ def test_every_allowed_dt_plans_and_too_many_steps_are_refused_up_front():
     r = lj.octagon_reference(ARM, dt=0.05, plan=plan)  # the default CLIK gain obeys alpha dt < 1
     assert r.t.shape == (int(round(plan.duration() / 0.05)) + 1,) and clik_alpha(0.05) * 0.05 < 1
     assert np.all(np.isfinite(r.q))
-    with pytest.raises(lj.InputError, match=rf"needs 9\.5e\+09 steps; allowed at most"
+    with pytest.raises(lj.InputError, match=rf"needs 9\.625e\+09 steps; allowed at most"
                                             rf" {MAX_STEPS:,}"):
         lj.octagon_reference(ARM, dt=1e-9)
 
@@ -200,7 +208,8 @@ def test_ramped_escape_starts_at_rest():
     """ramp_time > 0: the reference leaves A from rest, its derivatives stay consistent and
     it joins the inverse kinematics after the blend."""
     dt = 2e-4  # the short plan leaves A fast: a fine step keeps the difference error small
-    r = lj.octagon_reference(ARM, dt=dt, plan=SHORT_PLAN, ramp_time=0.05, blend_time=0.15)
+    r = lj.octagon_reference(ARM, dt=dt, plan=SHORT_PLAN._replace(start_ramp=0.0),
+                             ramp_time=0.05, blend_time=0.15)
     q, qd, qdd = (np.asarray(a) for a in (r.q, r.qd, r.qdd))
     np.testing.assert_allclose(qd[0], 0.0, atol=1e-15)
     np.testing.assert_allclose(np.gradient(q, dt, axis=0)[1:-1], qd[1:-1], atol=1e-4)
@@ -208,3 +217,61 @@ def test_ramped_escape_starts_at_rest():
     np.testing.assert_allclose(np.gradient(qd, dt, axis=0)[1:-1], qdd[1:-1], atol=0.1)
     err = np.linalg.norm(np.asarray(lj.forward_kinematics(ARM, r.q) - r.x), axis=1)
     assert err[750:].max() < 1e-7
+
+
+def _warp_by_quadrature(t, T):
+    """sigma(t), sigma'(t) of the start ramp from the septic step by the trapezoidal rule
+    on a fine grid, independent of ``time_warp``."""
+    s = np.linspace(0.0, 1.0, 200_001)
+    rate = 35 * s**4 - 84 * s**5 + 70 * s**6 - 20 * s**7
+    area = np.concatenate([[0.0], np.cumsum((rate[1:] + rate[:-1]) / 2 * np.diff(s))]) * T
+    inside = t < T
+    sigma = np.where(inside, np.interp(np.minimum(t, T), s * T, area), t - T + area[-1])
+    return sigma, np.where(inside, np.interp(np.minimum(t, T) / T, s, rate), 1.0)
+
+
+def test_time_warp_against_quadrature_and_its_lag():
+    T = 0.25
+    t = np.linspace(0.0, 0.6, 6001)
+    sigma, rate, d2 = (np.asarray(a) for a in lj.time_warp(t, T))
+    want, want_rate = _warp_by_quadrature(t, T)
+    np.testing.assert_allclose(sigma, want, atol=1e-12)
+    np.testing.assert_allclose(rate, want_rate, atol=1e-12)
+    np.testing.assert_allclose(d2[1:-1], np.gradient(rate, t)[1:-1], atol=2e-4)
+    assert sigma[0] == rate[0] == d2[0] == 0.0
+    np.testing.assert_allclose(t[-1] - sigma[-1], T / 2, atol=1e-12)  # the lag
+    assert lj.OctagonPlan(start_ramp=T).lag() == T / 2
+
+
+def test_default_start_is_at_rest_without_a_step(ref):
+    """The default reference leaves A at rest, its acceleration starts at 0 and never steps
+    by 1 rad/s^2 in one 1 ms step (finite differences: the test above, on the same ``ref``)."""
+    q, qd, qdd = (np.asarray(a) for a in (ref.q, ref.qd, ref.qdd))
+    np.testing.assert_allclose(q[0], 0.0)
+    np.testing.assert_allclose(qd[0], 0.0, atol=1e-15)
+    np.testing.assert_allclose(qdd[0], 0.0, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(ref.xd[0]), 0.0, atol=1e-15)
+    assert np.abs(np.diff(qdd, axis=0)).max() < 1.0
+
+
+def test_default_start_stays_on_the_planned_path(ref, moving_start):
+    """The warped reference is the plan at sigma(t): its Cartesian path is the planned path
+    at the quadrature sigma, its tip (forward kinematics) within 0.05 mm of it during the
+    escape and 1e-7 m after, and from sigma = blend_time on it is the unwarped reference
+    delayed by the lag T_s / 2, to round-off."""
+    plan = lj.OctagonPlan()
+    coef, t0, t1 = lj.planner._segment_tables(ARM, plan)
+    t = np.asarray(ref.t)
+    sigma, _ = _warp_by_quadrature(t, plan.start_ramp)
+    p, _, _ = lj.planner.cartesian_path(sigma, coef, t0, t1)
+    np.testing.assert_allclose(np.asarray(ref.x), np.asarray(p), atol=1e-12)
+    tip = np.asarray(lj.forward_kinematics(ARM, ref.q))
+    err = np.linalg.norm(tip - np.asarray(p), axis=1)
+    handover = int(np.argmax(sigma >= 0.15 - 1e-12))
+    assert err.max() < 5e-5 and err[handover:].max() < 1e-7
+    lag = int(round(plan.lag() / 1e-3))
+    for f in ("q", "qd", "qdd"):
+        np.testing.assert_allclose(np.asarray(getattr(ref, f))[handover:],
+                                   np.asarray(getattr(moving_start, f))[handover - lag:],
+                                   atol=1e-9)
+    assert ref.t.shape[0] == moving_start.t.shape[0] + lag
