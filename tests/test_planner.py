@@ -275,3 +275,21 @@ def test_default_start_stays_on_the_planned_path(ref, moving_start):
                                    np.asarray(getattr(moving_start, f))[handover - lag:],
                                    atol=1e-9)
     assert ref.t.shape[0] == moving_start.t.shape[0] + lag
+
+
+def test_the_start_no_longer_sets_ladrc_maximum_error(ref, moving_start):
+    """Table 1 LADRC, nominal, the default plan's first 1.2 s (A to the first vertex): from
+    rest (the default start ramp) the largest error lies after the first 0.2 s; with the
+    escape leaving A at the paper's rate (start_ramp=0) the start sets it, 10x the rest."""
+    from ladrc_jax.study import START_WINDOW_S, start_split
+
+    lad, _ = lj.paper_gains("simulation")
+    split = {}
+    for name, r in (("rest", ref), ("moving", moving_start)):
+        out = lj.simulate(ARM, lad, lj.Reference(*(a[:1200] for a in r)), lj.scenario("nominal"))
+        e = np.linalg.norm(np.asarray(out.x) - np.asarray(out.x_ref), axis=-1)  # independent
+        split[name] = start_split(out)
+        after = np.asarray(out.t) >= START_WINDOW_S
+        assert split[name]["max_error_after_start_m"] == pytest.approx(e[after].max())
+    assert split["rest"]["max_error_after_start_m"] >= split["rest"]["max_error_start_m"]
+    assert split["moving"]["max_error_start_m"] > 5 * split["moving"]["max_error_after_start_m"]

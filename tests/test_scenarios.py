@@ -111,3 +111,20 @@ def test_describe_names_what_each_scenario_switches_on():
     assert "3 / 1 N m" in text["saturated"] and "0.2 mrad" in text["noisy"]
     assert lj.describe_scenario(lj.scenario("nominal", u_max=(2.0, 2.0), smooth_sat=1.0)) \
         == "torque limit 2 N m (smooth tanh)"
+
+
+@pytest.mark.parametrize("start_ramp", [0.25, 0.0])
+def test_pulses_fall_where_the_reference_is_at_the_vertices_and_mid_edges(start_ramp):
+    """The pulse times follow the plan's start ramp: at each corner pulse the reference rests
+    at vertex 1, 3, 5, 7, at each edge pulse it is at the middle of edge 0, 2, 4, 6."""
+    plan = lj.OctagonPlan(start_ramp=start_ramp)
+    ref = lj.octagon_reference(lj.ArmParams(), dt=5e-3, plan=plan)
+    t, x, xd = (np.asarray(a) for a in (ref.t, ref.x, ref.xd))
+    v = plan.vertices()
+    at = {"corner_steps": v[[1, 3, 5, 7]], "edge_steps": (v[[0, 2, 4, 6]] + v[[1, 3, 5, 7]]) / 2}
+    for name, want in at.items():
+        k = np.rint(np.asarray(lj.scenario(name, plan=plan).dist_t) / 5e-3).astype(int)
+        np.testing.assert_allclose(t[k], np.asarray(lj.scenario(name, plan=plan).dist_t))
+        np.testing.assert_allclose(x[k], want, atol=1e-12)
+    np.testing.assert_allclose(xd[np.rint(plan.corner_times() / 5e-3).astype(int)], 0.0,
+                               atol=1e-12)
