@@ -26,7 +26,7 @@ Usage::
     python benchmarks/fair_comparison.py            # writes docs/fair_comparison.json
     python benchmarks/fair_comparison.py --print    # the Markdown table of the stored file
 
-The run takes about a minute on 2 CPU cores (float64, 56 rollouts of 9.5 s).
+The run takes about a minute on 2 CPU cores (float64, 56 rollouts of 9.6 s).
 """
 
 from __future__ import annotations
