@@ -18,6 +18,11 @@ smooth step, whose first three derivatives vanish at both ends; CLIK takes over 
 q_ik(T). The band is |theta2 - 2k pi| <= delta. The reference acceleration qdd_r is the
 exact time derivative of the velocity (eq. 11 plus the alpha term along the CLIK flow, the
 closed-form derivative of the blend), so (q_r, qd_r, qdd_r) are mutually consistent.
+
+The default octagon starts from rest: the whole plan is followed at a warped time sigma(t)
+(``time_warp``, ``OctagonPlan.start_ramp``), whose rate rises from 0 to 1 with a septic step,
+so the reference leaves A with zero velocity and acceleration on the same path and the rest of
+the plan runs start_ramp / 2 late (``OctagonPlan.lag``).
 """
 
 from __future__ import annotations
@@ -297,6 +302,7 @@ def time_warp(t, start_ramp: float):
     -------
     sigma (s), d sigma / dt (1), d2 sigma / dt2 (1/s), each shaped like ``t``.
     """
+    check_range("start_ramp", start_ramp, 0.0, lo_open=False)
     t = jnp.asarray(t)
     if start_ramp == 0:
         return t, jnp.ones_like(t), jnp.zeros_like(t)

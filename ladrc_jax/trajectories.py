@@ -35,6 +35,7 @@ from ladrc_jax.planner import (
     clik_reference,
     path_tables,
     quintic_coefficients,
+    warp_lag,
 )
 
 CLIK_DEFAULTS = dict(alpha=None, delta=0.05, c2=1.0, blend_time=0.15)  # alpha: clik_alpha(dt)
@@ -136,7 +137,7 @@ def waypoint_reference(
 
     Returns
     -------
-    Reference of n = round(sum(durations + holds) / dt) + 1 samples.
+    Reference of n = round((sum(durations + holds) + start_ramp / 2) / dt) + 1 samples.
     """
     check_arm(arm)
     check_range("dt", dt, 0.0, 0.05)
@@ -153,10 +154,13 @@ def waypoint_reference(
 
 
 def _clik_of(arm, dt, duration, tables, fn, clik):
-    n = int(round(duration / dt)) + 1
+    """CLIK of the path ``fn(t, *tables)``; a ``start_ramp`` in ``clik`` warps it
+    (``planner.time_warp``) and lengthens it by the lag."""
+    ramp = float(clik.get("start_ramp", 0.0))
+    n = int(round((duration + warp_lag(ramp)) / dt)) + 1
     dtype = jnp.result_type(float)
     tables = tuple(jnp.asarray(a, dtype) for a in tables)
-    P, V, A = path_tables(lambda t: fn(t, *tables), n, dt)
+    P, V, A = path_tables(lambda t: fn(t, *tables), n, dt, ramp)
     return clik_reference(arm, dt, P, V, A, **{**CLIK_DEFAULTS, **clik})
 
 
@@ -221,7 +225,7 @@ def circle_reference(
 
     Returns
     -------
-    Reference of n = round(plan.duration() / dt) + 1 samples.
+    Reference of n = round((plan.duration() + start_ramp / 2) / dt) + 1 samples.
     """
     check_arm(arm)
     check_range("dt", dt, 0.0, 0.05)
@@ -259,11 +263,8 @@ def circle_reference(
         plan.start_angle,
         sweep,
     )
-    n = int(round(plan.duration() / dt)) + 1
-    dtype = jnp.result_type(float)
-    tables = tuple(jnp.asarray(a, dtype) for a in tables)
-    P, V, A = path_tables(lambda t: _circle_path(t, tables[:3], *tables[3:]), n, dt)
-    return clik_reference(arm, dt, P, V, A, **{**CLIK_DEFAULTS, **clik})
+    return _clik_of(arm, dt, plan.duration(), tables,
+                    lambda t, *tb: _circle_path(t, tb[:3], *tb[3:]), clik)
 
 
 CSV_COLUMNS = {"cartesian": ("t", "x", "y"), "joint": ("t", "q1", "q2")}
@@ -362,6 +363,9 @@ def csv_reference(
         raise InputError(f"{Path(path).name}: spans {span} s, shorter than dt={dt}")
     dtype = jnp.result_type(float)
     if kind == "cartesian":
+        if clik.get("start_ramp", 0.0):
+            raise InputError("start_ramp is not allowed for csv plans (their samples set the"
+                             " timing); allowed 0")
         th = np.minimum(np.arange(2 * n + 1) * (dt / 2), span)
         P, V, A = (sp(th, nu) for nu in (0, 1, 2))
         check_workspace(

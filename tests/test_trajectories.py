@@ -15,7 +15,7 @@ def test_waypoints_through_the_octagon_are_the_octagon():
     v = plan.vertices()
     pts = np.concatenate([v, v[:1]])
     wp = lj.WaypointPlan(points=pts, durations=[0.4] + [0.3] * 8, holds=[0.0] * 8 + [0.2])
-    got = lj.waypoint_reference(ARM, DT, wp)
+    got = lj.waypoint_reference(ARM, DT, wp, start_ramp=plan.start_ramp)  # same time warp
     want = lj.octagon_reference(ARM, DT, plan=plan)
     np.testing.assert_allclose(got.q, want.q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(got.qdd, want.qdd, rtol=0, atol=1e-9)
@@ -143,3 +143,15 @@ def test_bad_csv_names_the_problem(tmp_path, text, pattern):
     p.write_text(text)
     with pytest.raises(ValueError, match=pattern):
         lj.csv_reference(ARM, DT, p)
+
+
+def test_circle_with_a_start_ramp_is_the_circle_delayed():
+    """start_ramp on a circle: the reference starts at rest and, once the escape is over,
+    is the unwarped circle delayed by start_ramp / 2."""
+    plan = lj.CirclePlan(period=1.0, approach_time=0.6, hold_time=0.1)
+    warped = lj.circle_reference(ARM, DT, plan, start_ramp=0.2)
+    plain = lj.circle_reference(ARM, DT, plan)
+    assert warped.t.shape[0] == plain.t.shape[0] + 100
+    np.testing.assert_allclose(np.asarray(warped.qd[0]), 0.0, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(warped.q[250:]), np.asarray(plain.q[150:]), atol=1e-9)
+    np.testing.assert_allclose(np.asarray(warped.x[250:]), np.asarray(plain.x[150:]), atol=1e-12)
