@@ -33,9 +33,12 @@ def reference_steps(arm, ref) -> dict:
     qd = np.concatenate([np.zeros((1, 2)), np.asarray(ref.qd)])
     qdd = np.concatenate([np.zeros((1, 2)), np.asarray(ref.qdd)])
     off = np.linalg.norm(np.asarray(lj.forward_kinematics(arm, ref.q)) - np.asarray(ref.x), axis=1)
-    return {"velocity_step": float(np.abs(np.diff(qd, axis=0)).max()),
-            "acceleration_step": float(np.abs(np.diff(qdd, axis=0)).max()),
-            "off_path_m": float(off.max()), "end_s": float(np.asarray(ref.t)[-1])}
+    return {
+        "velocity_step": float(np.abs(np.diff(qd, axis=0)).max()),
+        "acceleration_step": float(np.abs(np.diff(qdd, axis=0)).max()),
+        "off_path_m": float(off.max()),
+        "end_s": float(np.asarray(ref.t)[-1]),
+    }
 
 
 def errors(out) -> np.ndarray:
@@ -61,9 +64,11 @@ def main() -> None:
         plan = lj.OctagonPlan(start_ramp=ramp)
         ref = lj.octagon_reference(arm, dt=1e-3, plan=plan)
         st = reference_steps(arm, ref)
-        print(f"start_ramp = {ramp:g} s: velocity step {st['velocity_step']:.3f} rad/s,"
-              f" acceleration step {st['acceleration_step']:.3f} rad/s^2 per 1 ms, reference"
-              f" tip off the path {st['off_path_m'] * 1e3:.4f} mm, path ends at {st['end_s']:g} s")
+        print(
+            f"start_ramp = {ramp:g} s: velocity step {st['velocity_step']:.3f} rad/s,"
+            f" acceleration step {st['acceleration_step']:.3f} rad/s^2 per 1 ms, reference"
+            f" tip off the path {st['off_path_m'] * 1e3:.4f} mm, path ends at {st['end_s']:g} s"
+        )
         print(f"  {'scenario':<13}{'controller':<7}{'max':>8}{'first':>8}{'after':>8}  t_max (s)")
         for name, g in (("LADRC", lad), ("PID", pid)):
             nominal = None
@@ -73,14 +78,17 @@ def main() -> None:
                 out = lj.simulate(arm, g, ref, scen, dt=1e-3)
                 e, t = errors(out), np.asarray(out.t)
                 first = t < START_WINDOW_S
-                print(f"  {sc_name:<13}{name:<7}{e.max() * 1e3:8.4f}{e[first].max() * 1e3:8.4f}"
-                      f"{e[~first].max() * 1e3:8.4f}  {t[e.argmax()]:.3f}")
+                print(
+                    f"  {sc_name:<13}{name:<7}{e.max() * 1e3:8.4f}{e[first].max() * 1e3:8.4f}"
+                    f"{e[~first].max() * 1e3:8.4f}  {t[e.argmax()]:.3f}"
+                )
                 if sc_name == "nominal":
                     nominal = out
                 elif scen.dist_t.shape[0]:
                     excess += pulse_excess(out, nominal, scen)
-            print(f"  {name} extra error per pulse {min(excess) * 1e3:.2f}-{max(excess) * 1e3:.2f}"
-                  " mm")
+            print(
+                f"  {name} extra error per pulse {min(excess) * 1e3:.2f}-{max(excess) * 1e3:.2f} mm"
+            )
 
 
 if __name__ == "__main__":

@@ -263,8 +263,9 @@ def circle_reference(
         plan.start_angle,
         sweep,
     )
-    return _clik_of(arm, dt, plan.duration(), tables,
-                    lambda t, *tb: _circle_path(t, tb[:3], *tb[3:]), clik)
+    return _clik_of(
+        arm, dt, plan.duration(), tables, lambda t, *tb: _circle_path(t, tb[:3], *tb[3:]), clik
+    )
 
 
 CSV_COLUMNS = {"cartesian": ("t", "x", "y"), "joint": ("t", "q1", "q2")}
@@ -364,8 +365,9 @@ def csv_reference(
     dtype = jnp.result_type(float)
     if kind == "cartesian":
         if clik.get("start_ramp", 0.0):
-            raise InputError("start_ramp is not allowed for csv plans (their samples set the"
-                             " timing); allowed 0")
+            raise InputError(
+                "start_ramp is not allowed for csv plans (their samples set the timing); allowed 0"
+            )
         th = np.minimum(np.arange(2 * n + 1) * (dt / 2), span)
         P, V, A = (sp(th, nu) for nu in (0, 1, 2))
         check_workspace(
