@@ -241,6 +241,10 @@ def test_time_warp_against_quadrature_and_its_lag():
     assert sigma[0] == rate[0] == d2[0] == 0.0
     np.testing.assert_allclose(t[-1] - sigma[-1], T / 2, atol=1e-12)  # the lag
     assert lj.OctagonPlan(start_ramp=T).lag() == T / 2
+    with pytest.raises(ValueError, match="start_ramp=-0.1"):
+        lj.time_warp(t, -0.1)
+    with pytest.raises(ValueError, match=r"plan\.start_ramp=-0.1"):
+        lj.octagon_reference(ARM, plan=lj.OctagonPlan(start_ramp=-0.1))
 
 
 def test_default_start_is_at_rest_without_a_step(ref):

@@ -118,8 +118,9 @@ def test_csv_joint_samples_resampled_with_derivatives(tmp_path):
 
 def test_csv_cartesian_samples_of_the_octagon(tmp_path):
     """Cartesian samples of the octagon path every 1 ms: the spline reproduces the
-    samples, and CLIK with the singular-start escape gives the octagon's joint reference."""
-    plan = lj.OctagonPlan(approach_time=0.4, segment_time=0.3, hold_time=0.2)
+    samples, and CLIK with the singular-start escape gives the octagon's joint reference
+    (the octagon at its own timing: csv plans take no start ramp)."""
+    plan = lj.OctagonPlan(approach_time=0.4, segment_time=0.3, hold_time=0.2, start_ramp=0.0)
     want = lj.octagon_reference(ARM, DT, plan=plan)
     x = np.asarray(want.x)
     p = _write(tmp_path / "x.csv", ("t", "x", "y"), np.column_stack([want.t, x]))
@@ -155,3 +156,10 @@ def test_circle_with_a_start_ramp_is_the_circle_delayed():
     np.testing.assert_allclose(np.asarray(warped.qd[0]), 0.0, atol=1e-15)
     np.testing.assert_allclose(np.asarray(warped.q[250:]), np.asarray(plain.q[150:]), atol=1e-9)
     np.testing.assert_allclose(np.asarray(warped.x[250:]), np.asarray(plain.x[150:]), atol=1e-12)
+
+
+def test_csv_refuses_a_start_ramp(tmp_path):
+    p = tmp_path / "x.csv"
+    _write(p, ("t", "x", "y"), [(k * 0.1, 0.1, -0.3 - 0.01 * k) for k in range(5)])
+    with pytest.raises(ValueError, match="start_ramp"):
+        lj.csv_reference(ARM, DT, p, start_ramp=0.2)
