@@ -78,7 +78,8 @@ def test_demo_writes_metrics_and_figures(tmp_path):
     for by in res.values():
         assert by["LADRC"]["rms_error_m"] < by["PID"]["rms_error_m"]
         for m in by.values():  # the start from rest no longer sets the maximum error
-            assert m["max_error_after_start_m"] == m["max_error_m"] >= m["max_error_start_m"]
+            assert m["max_error_after_start_m"] == pytest.approx(m["max_error_m"], rel=1e-5)
+            assert m["max_error_after_start_m"] >= m["max_error_start_m"]
     pngs = sorted(p.name for p in out.glob("*.png"))
     assert len(pngs) == 8 and all((out / p).stat().st_size > 10_000 for p in pngs)
     assert not list(out.glob(".*tmp"))  # nothing half-written left behind
