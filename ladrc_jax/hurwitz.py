@@ -63,10 +63,11 @@ def hurwitz_checks(gains: LADRCGains) -> dict:
     polynomial s^3 + a1 wo s^2 + a2 wo^2 s + a3 wo^3, the law's (s + wc)^2, and the
     normalised s^3 + a1 s^2 + a2 s + a3 of Theorem 1.
     """
-    return {"observer": routh_hurwitz(observer_polynomial(gains.wo, gains.alpha)),
-            "controller": routh_hurwitz(controller_polynomial(gains.wc)),
-            "alpha": routh_hurwitz(jnp.concatenate([jnp.ones(1),
-                                                    jnp.asarray(gains.alpha, float)]))}
+    return {
+        "observer": routh_hurwitz(observer_polynomial(gains.wo, gains.alpha)),
+        "controller": routh_hurwitz(controller_polynomial(gains.wc)),
+        "alpha": routh_hurwitz(jnp.concatenate([jnp.ones(1), jnp.asarray(gains.alpha, float)])),
+    }
 
 
 # ----------------------------------------------------------------------------------------

@@ -43,9 +43,18 @@ from ladrc_jax.errors import InputError
 from ladrc_jax.observer import ESO_METHODS, continuous_eso, discrete_eso
 from ladrc_jax.params import LADRCGains
 
-__all__ = ["PLANTS", "OCTAGON_THETA2", "linear_closed_loop", "closed_loop_eigenvalues",
-           "spectral_radius", "spectral_abscissa", "true_input_gains", "input_gain_range",
-           "stability_radius", "is_stable"]
+__all__ = [
+    "PLANTS",
+    "OCTAGON_THETA2",
+    "linear_closed_loop",
+    "closed_loop_eigenvalues",
+    "spectral_radius",
+    "spectral_abscissa",
+    "true_input_gains",
+    "input_gain_range",
+    "stability_radius",
+    "is_stable",
+]
 
 PLANTS = ("exact", "euler", "semi_implicit")
 # theta2 samples (rad) spanning what the default octagon reference visits (0 at the hanging
@@ -85,8 +94,11 @@ def _discrete_matrix(wc, wo, b0, b, dt, eso, alpha, plant):
     T = dt + jnp.zeros_like(wc)
     one, zero = jnp.ones_like(wc), jnp.zeros_like(wc)
     Ap = jnp.stack([jnp.stack([one, T]), jnp.stack([zero, one])])
-    Bp = {"exact": jnp.stack([T * T / 2, T]), "euler": jnp.stack([zero, T]),
-          "semi_implicit": jnp.stack([T * T, T])}[plant] * b
+    Bp = {
+        "exact": jnp.stack([T * T / 2, T]),
+        "euler": jnp.stack([zero, T]),
+        "semi_implicit": jnp.stack([T * T, T]),
+    }[plant] * b
     # p_{k+1} = Ap p_k + Bp K z_k
     p_row = jnp.concatenate([Ap, Bp[:, None] * K[None, :]], axis=1)  # (2, 5)
     # z_{k+1} = Phi z_k + Gu K z_k + Gy * (q_{k+1} or q_k)
@@ -100,8 +112,7 @@ def _discrete_matrix(wc, wo, b0, b, dt, eso, alpha, plant):
     return jnp.concatenate([p_row, z_row], axis=0)
 
 
-def linear_closed_loop(wc, wo, b0, b, dt=None, eso="zoh", alpha=(3.0, 3.0, 1.0),
-                       plant="exact"):
+def linear_closed_loop(wc, wo, b0, b, dt=None, eso="zoh", alpha=(3.0, 3.0, 1.0), plant="exact"):
     """State matrix of the linear closed loop of one joint (module docstring).
 
     Parameters
@@ -127,8 +138,9 @@ def linear_closed_loop(wc, wo, b0, b, dt=None, eso="zoh", alpha=(3.0, 3.0, 1.0),
     return _discrete_matrix(wc, wo, b0, b, dt, eso, alpha, plant)
 
 
-def closed_loop_eigenvalues(wc, wo, b0, b, dt=None, eso="zoh", alpha=(3.0, 3.0, 1.0),
-                            plant="exact"):
+def closed_loop_eigenvalues(
+    wc, wo, b0, b, dt=None, eso="zoh", alpha=(3.0, 3.0, 1.0), plant="exact"
+):
     """Eigenvalues (5,) complex of ``linear_closed_loop`` with the same arguments.
 
     Continuous (``dt=None``): poles in the s-plane (1/s); discrete: in the z-plane.
@@ -143,8 +155,10 @@ def spectral_radius(wc, wo, b0, b, dt=None, eso="zoh", alpha=(3.0, 3.0, 1.0), pl
     ``ValueError``; use ``spectral_abscissa`` instead.
     """
     if dt is None:
-        raise InputError("spectral_radius: dt=None is not allowed; allowed dt > 0 (s)"
-                         " (use spectral_abscissa for the continuous loop)")
+        raise InputError(
+            "spectral_radius: dt=None is not allowed; allowed dt > 0 (s)"
+            " (use spectral_abscissa for the continuous loop)"
+        )
     return jnp.max(jnp.abs(closed_loop_eigenvalues(wc, wo, b0, b, dt, eso, alpha, plant)))
 
 
@@ -170,8 +184,7 @@ def input_gain_range(arm, samples: int = 721) -> list:
     return [[float(b[:, j].min()), float(b[:, j].max())] for j in range(2)]
 
 
-def stability_radius(gains: LADRCGains, arm, dt, eso="zoh", theta2=OCTAGON_THETA2,
-                     plant="exact"):
+def stability_radius(gains: LADRCGains, arm, dt, eso="zoh", theta2=OCTAGON_THETA2, plant="exact"):
     """Worst-case spectral radius of each joint's discrete linear loop, shape (2,).
 
     Joint j uses ``wc[j], wo[j], b0[j]`` of ``gains`` and its true gain
@@ -189,8 +202,9 @@ def stability_radius(gains: LADRCGains, arm, dt, eso="zoh", theta2=OCTAGON_THETA
 @partial(jax.jit, static_argnames=("eso", "plant"))
 def _stability_radius(gains, arm, dt, theta2, *, eso, plant):
     b = true_input_gains(arm, theta2)  # (n, 2)
-    wc, wo, b0 = (jnp.broadcast_to(jnp.asarray(x, b.dtype), (2,))
-                  for x in (gains.wc, gains.wo, gains.b0))
+    wc, wo, b0 = (
+        jnp.broadcast_to(jnp.asarray(x, b.dtype), (2,)) for x in (gains.wc, gains.wo, gains.b0)
+    )
     f = partial(spectral_radius, dt=dt, eso=eso, alpha=gains.alpha, plant=plant)
     per_theta = jax.vmap(jax.vmap(f), in_axes=(None, None, None, 0))(wc, wo, b0, b)  # (n, 2)
     return jnp.max(per_theta, axis=0)

@@ -45,8 +45,9 @@ def operating_point(arm, gains: LADRCGains, ref, k, scenario):
     return PlantState(q, qd), LADRCState(z, u), inp
 
 
-def loop_jacobian(arm, gains: LADRCGains, ref, k, scenario=None, *, dt, integrator="rk4",
-                  substeps=1, eso="zoh"):
+def loop_jacobian(
+    arm, gains: LADRCGains, ref, k, scenario=None, *, dt, integrator="rk4", substeps=1, eso="zoh"
+):
     """Jacobian of one closed-loop step at the reference sample k, shape (n_x, n_x).
 
     The state is (plant, controller) of ``ladrc_jax.loop.closed_loop`` flattened with
@@ -61,8 +62,9 @@ def loop_jacobian(arm, gains: LADRCGains, ref, k, scenario=None, *, dt, integrat
         raise InputTypeError(f"gains must be LADRCGains, got {type(gains).__name__}")
     scenario = sc.scenario("nominal") if scenario is None else scenario
     arm, gains = as_arrays(arm), as_arrays(gains)
-    init, step = closed_loop(arm, gains, scenario, dt=dt,
-                             options=LoopOptions(integrator, substeps, eso))
+    init, step = closed_loop(
+        arm, gains, scenario, dt=dt, options=LoopOptions(integrator, substeps, eso)
+    )
     plant, ctrl, inp = operating_point(arm, gains, ref, k, scenario)
     params, _, _ = init(plant.q, inp.noise)
     x0, unravel = ravel_pytree((plant, ctrl))
@@ -75,8 +77,18 @@ def loop_jacobian(arm, gains: LADRCGains, ref, k, scenario=None, *, dt, integrat
     return jax.jacfwd(f)(x0)
 
 
-def loop_spectral_radius(arm, gains: LADRCGains, ref, samples=None, scenario=None, *, dt,
-                         integrator="rk4", substeps=1, eso="zoh"):
+def loop_spectral_radius(
+    arm,
+    gains: LADRCGains,
+    ref,
+    samples=None,
+    scenario=None,
+    *,
+    dt,
+    integrator="rk4",
+    substeps=1,
+    eso="zoh",
+):
     """Spectral radius of ``loop_jacobian`` at each reference sample in ``samples``, (m,).
 
     ``samples`` defaults to 16 indices spread evenly over the reference. The maximum is the
@@ -88,15 +100,25 @@ def loop_spectral_radius(arm, gains: LADRCGains, ref, samples=None, scenario=Non
     n = ref.t.shape[0]
     samples = np.linspace(0, n - 1, 16).astype(int) if samples is None else samples
     scenario = sc.scenario("nominal") if scenario is None else scenario
-    return _loop_radius(arm, gains, ref, jnp.asarray(samples), scenario, dt=float(dt),
-                        integrator=integrator, substeps=substeps, eso=eso)
+    return _loop_radius(
+        arm,
+        gains,
+        ref,
+        jnp.asarray(samples),
+        scenario,
+        dt=float(dt),
+        integrator=integrator,
+        substeps=substeps,
+        eso=eso,
+    )
 
 
 @partial(jax.jit, static_argnames=("dt", "integrator", "substeps", "eso"))
 def _loop_radius(arm, gains, ref, samples, scenario, *, dt, integrator, substeps, eso):
     def one(k):
-        J = loop_jacobian(arm, gains, ref, k, scenario, dt=dt, integrator=integrator,
-                          substeps=substeps, eso=eso)
+        J = loop_jacobian(
+            arm, gains, ref, k, scenario, dt=dt, integrator=integrator, substeps=substeps, eso=eso
+        )
         return jnp.max(jnp.abs(jnp.linalg.eigvals(J)))
 
     return jax.vmap(one)(samples)

@@ -15,10 +15,20 @@ import jax.numpy as jnp
 
 from ladrc_jax.dynamics import bias_forces, mass_matrix
 
-__all__ = ["inverse_dynamics_torque", "reference_disturbance", "reference_disturbance_rate",
-           "observer_errors", "initial_error_sum", "is_first_sample", "observer_error_at",
-           "tracking_error_at", "disturbance_rate", "steady_observer_error", "tracking_errors",
-           "steady_tracking_error"]
+__all__ = [
+    "inverse_dynamics_torque",
+    "reference_disturbance",
+    "reference_disturbance_rate",
+    "observer_errors",
+    "initial_error_sum",
+    "is_first_sample",
+    "observer_error_at",
+    "tracking_error_at",
+    "disturbance_rate",
+    "steady_observer_error",
+    "tracking_errors",
+    "steady_tracking_error",
+]
 
 
 def inverse_dynamics_torque(true_arm, scenario, q, qd, qdd, t):
@@ -26,8 +36,12 @@ def inverse_dynamics_torque(true_arm, scenario, q, qd, qdd, t):
     M(q) qdd + N(q, qd) + G(q) + friction(qd) - d(t)."""
     from ladrc_jax import scenarios as sc
 
-    return (mass_matrix(true_arm, q) @ qdd + bias_forces(true_arm, q, qd)
-            + sc.friction(scenario, qd) - sc.disturbance(scenario, t))
+    return (
+        mass_matrix(true_arm, q) @ qdd
+        + bias_forces(true_arm, q, qd)
+        + sc.friction(scenario, qd)
+        - sc.disturbance(scenario, t)
+    )
 
 
 def reference_disturbance(arm, b0, ref, scenario=None):
@@ -44,8 +58,7 @@ def reference_disturbance(arm, b0, ref, scenario=None):
     s = sc.scenario("nominal") if scenario is None else scenario
     true_arm = plant_arm(arm, s)
 
-    u = jax.vmap(lambda *x: inverse_dynamics_torque(true_arm, s, *x))(ref.q, ref.qd, ref.qdd,
-                                                                      ref.t)
+    u = jax.vmap(lambda *x: inverse_dynamics_torque(true_arm, s, *x))(ref.q, ref.qd, ref.qdd, ref.t)
     return ref.qdd - jnp.asarray(b0, ref.q.dtype) * u
 
 

@@ -24,9 +24,17 @@ import numpy as np
 
 from ladrc_jax.errors import InputError
 
-__all__ = ["SCALINGS", "observer_constants", "theorem1_time", "theorem2_time",
-           "theorem1_restart", "theorem1_bound", "theorem2_bound", "tracking_bound",
-           "window_bounds"]
+__all__ = [
+    "SCALINGS",
+    "observer_constants",
+    "theorem1_time",
+    "theorem2_time",
+    "theorem1_restart",
+    "theorem1_bound",
+    "theorem2_bound",
+    "tracking_bound",
+    "window_bounds",
+]
 
 
 def observer_constants(alpha=(3.0, 3.0, 1.0)):
@@ -49,12 +57,15 @@ def _sup_tail(fn_key, alpha, x_max, step):
         a = np.asarray(alpha, float)
         A = np.array([[-a[0], 1.0, 0.0], [-a[1], 0.0, 1.0], [-a[2], 0.0, 0.0]])
         if np.max(np.linalg.eigvals(A).real) >= 0:
-            raise InputError(f"alpha={tuple(alpha)} is not allowed; the matrix A of (26) must"
-                             " be Hurwitz (a1, a2, a3 > 0 and a1 a2 > a3)")
+            raise InputError(
+                f"alpha={tuple(alpha)} is not allowed; the matrix A of (26) must"
+                " be Hurwitz (a1, a2, a3 > 0 and a1 a2 > a3)"
+            )
         g = np.max(np.abs(_expm_grid(A, step, x.size)), axis=(-2, -1))
     else:  # the three entry shapes of e^{A_e t} for the double pole, x = wc t
-        g = {"1+x": (1 + x) * np.exp(-x), "x": x * np.exp(-x),
-             "|1-x|": np.abs(1 - x) * np.exp(-x)}[fn_key]
+        g = {"1+x": (1 + x) * np.exp(-x), "x": x * np.exp(-x), "|1-x|": np.abs(1 - x) * np.exp(-x)}[
+            fn_key
+        ]
     tail = np.maximum.accumulate(g[::-1])[::-1]
     return x, tail
 
@@ -106,8 +117,10 @@ def theorem2_time(wc):
     |1 - x| e^-x <= wc^-3 all hold (grid of step 0.002, rounded up).
     """
     wc = jnp.asarray(wc, jnp.result_type(float))
-    x = jnp.maximum(jnp.maximum(_first_below("1+x", wc**-3.0), _first_below("|1-x|", wc**-3.0)),
-                    _first_below("x", jnp.minimum(wc**-2.0, wc**-4.0)))
+    x = jnp.maximum(
+        jnp.maximum(_first_below("1+x", wc**-3.0), _first_below("|1-x|", wc**-3.0)),
+        _first_below("x", jnp.minimum(wc**-2.0, wc**-4.0)),
+    )
     return x / wc
 
 
@@ -120,8 +133,9 @@ def theorem1_restart(t_window, wo, alpha=(3.0, 3.0, 1.0)):
     t >= t_r. Where T1 > t_window the restart is the true start (t_r = 0) and the bound
     only holds from T1 on, inside the window: such points are outside the regime.
     """
-    return jnp.maximum(jnp.asarray(t_window, jnp.result_type(float))
-                       - theorem1_time(wo, alpha), 0.0)
+    return jnp.maximum(
+        jnp.asarray(t_window, jnp.result_type(float)) - theorem1_time(wo, alpha), 0.0
+    )
 
 
 def theorem1_bound(wo, delta, xi0=0.0, alpha=(3.0, 3.0, 1.0), scaling="corrected"):
@@ -159,8 +173,9 @@ def theorem1_bound(wo, delta, xi0=0.0, alpha=(3.0, 3.0, 1.0), scaling="corrected
         init = jnp.sum(xi0, axis=-1, keepdims=True) / wo**3
     else:  # init_i = sum_j |xi0_j| wo^(i - j - 3)
         j = jnp.arange(1, 4)
-        init = jnp.sum(xi0[..., None, :] * wo[..., None] ** (i[:, None] - j[None, :] - 3.0),
-                       axis=-1)
+        init = jnp.sum(
+            xi0[..., None, :] * wo[..., None] ** (i[:, None] - j[None, :] - 3.0), axis=-1
+        )
     return init + delta * nu / wo ** (4 - i) + delta * mu / wo ** (7 - i)
 
 
@@ -220,8 +235,9 @@ def tracking_bound(wc, sigma, e0=None, t_start=None):
         x = wc * (0.0 if t_start is None else t_start)
         one_plus = (1 + x) * jnp.exp(-x)  # decreasing for x >= 0
         xe = jnp.where(x >= 1, x * jnp.exp(-x), np.exp(-1.0))  # sup of x e^-x on [x, inf)
-        one_minus = jnp.where(x >= 2, (x - 1) * jnp.exp(-x),
-                              jnp.maximum(jnp.abs(1 - x) * jnp.exp(-x), np.exp(-2.0)))
+        one_minus = jnp.where(
+            x >= 2, (x - 1) * jnp.exp(-x), jnp.maximum(jnp.abs(1 - x) * jnp.exp(-x), np.exp(-2.0))
+        )
         b1 = b1 + one_plus * e0[..., 0] + xe * e0[..., 1] / wc
         b2 = b2 + wc * xe * e0[..., 0] + one_minus * e0[..., 1]
     return jnp.stack([b1, b2], axis=-1)
@@ -242,9 +258,14 @@ def window_bounds(wo, wc, delta, delta_apriori, xi_start, e_start, alpha=(3.0, 3
     ``tracking_bound`` with the free response of e(t0) (valid for t >= t0)}.
     """
     wo, wc, delta, delta_apriori, xi_start, e_start = (
-        jnp.asarray(x, jnp.result_type(float)) for x in (wo, wc, delta, delta_apriori,
-                                                         xi_start, e_start))
+        jnp.asarray(x, jnp.result_type(float))
+        for x in (wo, wc, delta, delta_apriori, xi_start, e_start)
+    )
     sigma = theorem1_bound(wo, delta, xi_start, alpha)
     lam = theorem2_bound(wc, sigma, jnp.sum(e_start, axis=-1))
-    return {"sigma": sigma, "sigma_apriori": theorem1_bound(wo, delta_apriori, xi_start, alpha),
-            "lambda_paper": lam, "lambda_steady": tracking_bound(wc, sigma, e_start, 0.0)}
+    return {
+        "sigma": sigma,
+        "sigma_apriori": theorem1_bound(wo, delta_apriori, xi_start, alpha),
+        "lambda_paper": lam,
+        "lambda_steady": tracking_bound(wc, sigma, e_start, 0.0),
+    }
