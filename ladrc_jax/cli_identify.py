@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ladrc_jax.cli import UsageError, out_options, positive_float, prepare_out
+from ladrc_jax.cli_args import UsageError, out_options, positive_float, prepare_out
 from ladrc_jax.errors import InputError
 
 
