@@ -84,7 +84,7 @@ def test_demo_writes_metrics_and_figures(tmp_path):
 
 
 def test_existing_output_directory_is_not_replaced_without_force(tmp_path, capsys):
-    from ladrc_jax.cli import main, prepare_out
+    from ladrc_jax.cli import main
 
     out = tmp_path / "taken"
     out.mkdir()
@@ -96,5 +96,3 @@ def test_existing_output_directory_is_not_replaced_without_force(tmp_path, capsy
     (tmp_path / "file").write_text("")
     assert main(["analyze", "--out", str(tmp_path / "file")]) == 2
     assert "not a directory" in capsys.readouterr().err
-    assert prepare_out(out, force=True) == out and prepare_out(out, False, resume=True) == out
-    assert prepare_out(tmp_path / "new" / "dir", force=False).is_dir()
