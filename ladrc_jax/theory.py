@@ -16,88 +16,17 @@ This module gathers the public names of four modules, one per concept, so that
   point of the reference and its spectral radius (frozen-time local stability).
 """
 
-from ladrc_jax.hurwitz import (
-    controller_polynomial,
-    hurwitz_checks,
-    observer_polynomial,
-    routh_hurwitz,
-)
-from ladrc_jax.linear_loop import (
-    OCTAGON_THETA2,
-    PLANTS,
-    closed_loop_eigenvalues,
-    input_gain_range,
-    is_stable,
-    linear_closed_loop,
-    spectral_abscissa,
-    spectral_radius,
-    stability_radius,
-    true_input_gains,
-)
-from ladrc_jax.local_stability import loop_jacobian, loop_spectral_radius, operating_point
-from ladrc_jax.run_errors import (
-    disturbance_rate,
-    initial_error_sum,
-    inverse_dynamics_torque,
-    is_first_sample,
-    observer_error_at,
-    observer_errors,
-    reference_disturbance,
-    reference_disturbance_rate,
-    steady_observer_error,
-    steady_tracking_error,
-    tracking_error_at,
-    tracking_errors,
-)
-from ladrc_jax.theorems import (
-    SCALINGS,
-    observer_constants,
-    theorem1_bound,
-    theorem1_restart,
-    theorem1_time,
-    theorem2_bound,
-    theorem2_time,
-    tracking_bound,
-    window_bounds,
-)
+from ladrc_jax import hurwitz, linear_loop, local_stability, run_errors, theorems
+from ladrc_jax.hurwitz import *  # noqa: F403
+from ladrc_jax.linear_loop import *  # noqa: F403
+from ladrc_jax.local_stability import *  # noqa: F403
+from ladrc_jax.run_errors import *  # noqa: F403
+from ladrc_jax.theorems import *  # noqa: F403
 
 __all__ = [
-    "OCTAGON_THETA2",
-    "PLANTS",
-    "SCALINGS",
-    "closed_loop_eigenvalues",
-    "controller_polynomial",
-    "disturbance_rate",
-    "hurwitz_checks",
-    "initial_error_sum",
-    "input_gain_range",
-    "inverse_dynamics_torque",
-    "is_first_sample",
-    "is_stable",
-    "linear_closed_loop",
-    "loop_jacobian",
-    "loop_spectral_radius",
-    "observer_constants",
-    "observer_error_at",
-    "observer_errors",
-    "observer_polynomial",
-    "operating_point",
-    "reference_disturbance",
-    "reference_disturbance_rate",
-    "routh_hurwitz",
-    "spectral_abscissa",
-    "spectral_radius",
-    "stability_radius",
-    "steady_observer_error",
-    "steady_tracking_error",
-    "theorem1_bound",
-    "theorem1_restart",
-    "theorem1_time",
-    "theorem2_bound",
-    "theorem2_time",
-    "tracking_bound",
-    "tracking_error_at",
-    "tracking_errors",
-    "true_input_gains",
-    "window_bounds",
+    *linear_loop.__all__,
+    *hurwitz.__all__,
+    *theorems.__all__,
+    *run_errors.__all__,
+    *local_stability.__all__,
 ]

@@ -47,3 +47,13 @@ def test_readme_quickstart_runs():
     ns: dict = {}
     exec(blocks[0], ns)
     assert np.all(np.isfinite(np.asarray(ns["rms"]))) and ns["rms"].shape == (256,)
+
+
+def test_layout_lists_every_module_once():
+    """docs/engine.md, "Layout": one line per module of ladrc_jax/ and tuning/, no stale one."""
+    text = (ROOT / "docs" / "engine.md").read_text().split("## Layout", 1)[1]
+    for package in ("ladrc_jax", "tuning"):
+        part = text.split(f"`{package}/`", 1)[1].split("\n`", 1)[0]
+        listed = re.findall(r"^- `(\w+\.py)`:", part, flags=re.M)
+        files = sorted(p.name for p in (ROOT / package).glob("*.py"))
+        assert sorted(listed) == files, package
