@@ -33,9 +33,18 @@ def test_continuous_observer_polynomial_is_wo_cubed():
     np.testing.assert_allclose(L, [900.0, 3 * 300.0**2, 300.0**3])
 
 
-def test_per_joint_shapes():
-    Phi, Gu, Gy = discrete_eso(jnp.array([500.0, 200.0]), jnp.array([20.0, 55.0]), 1e-3, "zoh")
+def test_per_joint_matrices_are_each_joints_own():
+    """Batched over joints, each joint gets the matrices of its own (wo, b0): the same as a
+    call for that joint alone, with its poles at exp(-wo_j T)."""
+    wo, b0 = np.array([500.0, 200.0]), np.array([20.0, 55.0])
+    Phi, Gu, Gy = discrete_eso(jnp.asarray(wo), jnp.asarray(b0), 1e-3, "zoh")
     assert Phi.shape == (2, 3, 3) and Gu.shape == (2, 3) and Gy.shape == (2, 3)
+    for j in range(2):
+        one = discrete_eso(wo[j], b0[j], 1e-3, "zoh")
+        for batched, single in zip((Phi, Gu, Gy), one, strict=True):
+            np.testing.assert_allclose(batched[j], single, rtol=1e-12, atol=1e-15)
+        beta = np.exp(-wo[j] * 1e-3)
+        np.testing.assert_allclose(_charpoly(Phi[j]), np.poly([beta] * 3), atol=1e-12)
     with pytest.raises(ValueError, match="eso='rk4'"):
         discrete_eso(500.0, 20.0, 1e-3, "rk4")
 

@@ -44,11 +44,18 @@ def test_any_theta_gives_admissible_gains_with_wo_at_least_wc():
     assert np.all(nat >= lo * (1 - 1e-9)) and np.all(nat <= hi * (1 + 1e-9))
 
 
-def test_gradient_through_the_map_is_finite_at_the_ratio_floor():
+def test_gradient_through_the_map_matches_differences_at_the_ratio_floor():
+    """Where the softplus of wo/wc has flattened out (wo/wc -> 1), the Jacobian of the map is
+    still the derivative: it agrees with central differences (no NaN, no spurious zero)."""
     p = parameterization(LAD)
     th = jnp.asarray(p.from_gains(LAD)).at[2].set(-40.0)  # wo/wc -> 1
-    jac = jax.jacfwd(lambda t: jnp.stack(p.to_gains(t)[:3]))(th)
-    assert np.all(np.isfinite(np.asarray(jac)))
+    f = lambda t: jnp.stack(p.to_gains(t)[:3]).ravel()
+    jac = np.asarray(jax.jacfwd(f)(th))
+    h = 1e-6
+    fd = np.stack([(np.asarray(f(th.at[i].add(h))) - np.asarray(f(th.at[i].add(-h)))) / (2 * h)
+                   for i in range(th.shape[0])], axis=1)
+    np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
+    assert np.abs(jac).max() > 0
 
 
 def test_frozen_entries_never_change():
