@@ -149,19 +149,19 @@ def test_documented_radius_is_the_growth_of_the_controller_loop(eso, integrator,
 
 
 def test_input_gains_are_the_diagonal_of_the_inverse_mass_matrix():
-    """``true_input_gains`` / ``input_gain_range`` against NumPy's inverse of M(q) (payload
-    included), which depends on theta2 only."""
-    arm = lj.ArmParams(payload=0.5)
-    th2 = np.linspace(-np.pi, np.pi, 9)
-    b = np.asarray(ll.true_input_gains(arm, th2))
-    for t2, bj in zip(th2, b, strict=True):
-        for t1 in (0.0, 1.3):
-            M = np.asarray(lj.mass_matrix(arm, np.array([t1, t2])))
-            np.testing.assert_allclose(bj, np.diag(np.linalg.inv(M)), rtol=1e-12)
-    grid = np.linspace(-np.pi, np.pi, 721)
-    dense = np.array(
-        [np.diag(np.linalg.inv(np.asarray(lj.mass_matrix(arm, np.array([0.0, t]))))) for t in grid]
-    )
+    """``true_input_gains`` / ``input_gain_range`` against NumPy's inverse of the mass matrix
+    of eq. (1) written out here (uniform links plus armature; it depends on theta2 only)."""
+    arm = lj.ArmParams()
+    m1, m2, l1, l2 = arm.m1, arm.m2, arm.l1, arm.l2
+    J1, J2 = arm.armature
+    grid = np.linspace(-np.pi, np.pi, 61)
+    c2 = np.cos(grid)
+    M11 = (m1 / 3 + m2) * l1**2 + m2 * l2**2 / 3 + m2 * l1 * l2 * c2 + J1
+    M12 = m2 * l2**2 / 3 + m2 * l1 * l2 * c2 / 2
+    M22 = m2 * l2**2 / 3 + J2
+    M = np.stack([np.stack([M11, M12], -1), np.stack([M12, np.full_like(c2, M22)], -1)], -2)
+    dense = np.diagonal(np.linalg.inv(M), axis1=-2, axis2=-1)  # (61, 2)
+    np.testing.assert_allclose(ll.true_input_gains(arm, grid), dense, rtol=1e-12)
     np.testing.assert_allclose(
-        ll.input_gain_range(arm), np.stack([dense.min(0), dense.max(0)], 1), rtol=1e-12
+        ll.input_gain_range(arm, samples=61), np.stack([dense.min(0), dense.max(0)], 1), rtol=1e-12
     )
