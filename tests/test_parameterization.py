@@ -52,8 +52,8 @@ def test_gradient_through_the_map_matches_differences_at_the_ratio_floor():
     f = lambda t: jnp.stack(p.to_gains(t)[:3]).ravel()
     jac = np.asarray(jax.jacfwd(f)(th))
     h = 1e-6
-    fd = np.stack([(np.asarray(f(th.at[i].add(h))) - np.asarray(f(th.at[i].add(-h)))) / (2 * h)
-                   for i in range(th.shape[0])], axis=1)
+    step = lambda i, s: np.asarray(f(th.at[i].add(s * h)))
+    fd = np.stack([(step(i, 1) - step(i, -1)) / (2 * h) for i in range(th.shape[0])], axis=1)
     np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
     assert np.abs(jac).max() > 0
 
