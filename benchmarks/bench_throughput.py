@@ -46,6 +46,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))  # benchmarks/run.py: the references and gain batches
 RESULT_TAG = "THROUGHPUT-RESULT "
 DT = 1e-3
 
@@ -93,7 +94,6 @@ def loop_body_counts(hlo: str) -> dict:
 
 def setting(n_steps: int):
     """(arm, Table 1 LADRC gains, nominal scenario, reference of ``n_steps`` samples)."""
-    sys.path.insert(0, str(HERE))
     from run import reference
 
     import ladrc_jax as lj
@@ -103,7 +103,7 @@ def setting(n_steps: int):
 
 
 def gains_batch(n: int):
-    sys.path.insert(0, str(HERE))
+    """``n`` LADRC gain sets around Table 1 (``benchmarks/run.py``'s ``gain_batch``)."""
     from run import gain_batch
 
     return gain_batch(n)
@@ -132,7 +132,8 @@ def step_cost(n_lanes: int, n_steps: int) -> dict:
 
     def one(g, params, state, inp):
         _, step = lj.closed_loop(arm, g, scen, dt=DT)
-        return _guarded(arm, step, params, reducer.update, float(3.141592653589793))(state, inp)
+        threshold = lj.LoopOptions().diverge_threshold
+        return _guarded(arm, step, params, reducer.update, threshold)(state, inp)
 
     g = gains_batch(n_lanes)
     params, state = jax.vmap(setup)(g)
