@@ -61,6 +61,6 @@ def test_sweeps_refuse_huge_grids_and_an_empty_steady_window_before_any_work():
     with pytest.raises(
         lj.InputError,
         match=r"steady_start=100 s is out of range; allowed"
-        r" \[0, 0\.9\)",
+        rf" \[0, {SHORT.duration():g}\)",  # 0.9 s of legs and the start ramp's lag
     ):
         sweep(["wc=30,35"], plan=SHORT, steady_start=100.0, jacobian_samples=0)
