@@ -60,7 +60,8 @@ def _record_reducer():
 
 
 def test_a_diverged_run_is_frozen_with_zero_torque():
-    """The bare arm under Table 1 LADRC diverges (README, 0.041 s with the ZOH observer)."""
+    """The bare arm under Table 1 LADRC diverges (README, 0.096 s with the ZOH observer and the
+    start from rest)."""
     bare = ARM._replace(armature=(0.0, 0.0))
     ref = lj.octagon_reference(bare, plan=SHORT_PLAN)
     (q, u, div), first = lj.run_loop(bare, LAD, ref, lj.scenario("nominal"), _record_reducer())
@@ -68,7 +69,7 @@ def test_a_diverged_run_is_frozen_with_zero_torque():
     assert 0 < first < len(div) - 2 and not div[:first].any() and div[first:].all()
     assert np.all(u[first:] == 0) and np.any(u[:first] != 0)
     assert np.all(q[first + 1 :] == q[first + 1]) and np.all(np.isfinite(q))
-    assert 0.02 < first * 1e-3 < 0.06
+    assert 0.07 < first * 1e-3 < 0.12
 
 
 def test_checkpointed_segments_compute_the_plain_scan():
