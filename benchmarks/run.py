@@ -58,15 +58,17 @@ DT = 1e-3
 
 
 def reference(n_steps: int):
-    """An octagon reference of exactly ``n_steps`` samples at 1 ms (all legs scaled)."""
+    """An octagon reference of exactly ``n_steps`` samples at 1 ms (all legs scaled), at the
+    paper's timing (no start ramp: 9501 steps for the default legs)."""
     import ladrc_jax as lj
 
     if n_steps == 9501:
-        plan = lj.OctagonPlan()
+        plan = lj.OctagonPlan(start_ramp=0.0)
     else:
         total = (n_steps - 1) * 1e-3
         leg = total / 9.5
-        plan = lj.OctagonPlan(approach_time=leg, segment_time=leg, hold_time=total - 9 * leg)
+        plan = lj.OctagonPlan(approach_time=leg, segment_time=leg, hold_time=total - 9 * leg,
+                              start_ramp=0.0)
     ref = lj.octagon_reference(lj.ArmParams(), dt=DT, plan=plan)
     assert ref.t.shape[0] == n_steps, (ref.t.shape, n_steps)
     return ref
