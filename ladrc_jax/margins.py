@@ -55,6 +55,7 @@ per joint; ``coupled_margins`` the loop-at-a-time margins of the coupled 2x2 loo
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -327,14 +328,17 @@ def _polish(g, x):
     return x - jnp.where(gd == 0, 0.0, gv / safe)
 
 
-def _crossings(g, mask_extra, log_grid):
-    """Up to MAX_CROSS roots of g between grid points: (log omega (K,), valid (K,))."""
-    gv = g(log_grid)
+def _crossings(g, g_fixed, mask_extra, log_grid):
+    """Up to MAX_CROSS roots of g between grid points: (log omega (K,), valid (K,)).
+
+    The sign scan and the bisection use ``g_fixed`` (the same values, no derivatives): only
+    the polishing step carries the derivative of the root."""
+    gv = g_fixed(log_grid)
     change = (jnp.sign(gv[:-1]) != jnp.sign(gv[1:])) & (gv[:-1] != 0)
     change = change & mask_extra
     idx = jnp.nonzero(change, size=MAX_CROSS, fill_value=0)[0]
     valid = jnp.arange(MAX_CROSS) < jnp.sum(change)
-    root = _bisect(g, log_grid[idx], log_grid[idx + 1])
+    root = _bisect(g_fixed, log_grid[idx], log_grid[idx + 1])
     return _polish(g, root), valid
 
 
@@ -373,22 +377,28 @@ def noise_gain(ctrl: SISO, plant: SISO):
 
 
 def margins_from_response(resp, dt, radius, n_grid: int = N_GRID,
-                          decades: float = DECADES) -> Margins:
+                          decades: float = DECADES, resp_fixed=None) -> Margins:
     """Margins of a loop given its response ``resp(log_omega) -> L`` (complex, vectorised).
 
     ``radius`` is the closed-loop spectral radius (stability); the noise gain is left nan
-    (``loop_margins`` fills it).
+    (``loop_margins`` fills it). ``resp_fixed``, if given, is the same response with its
+    parameters held constant (``jax.lax.stop_gradient``): the grid scans, bisections and the
+    golden-section search, whose results carry no derivative, run on it, so that ``jvp`` /
+    ``jacfwd`` of the margins neither traces nor evaluates tangents through those loops. The
+    values and derivatives are the same either way.
     """
+    resp_fixed = resp if resp_fixed is None else resp_fixed
     dt = jnp.asarray(dt, jnp.result_type(float))
     log_grid = jnp.log(frequency_grid(dt, n_grid, decades))
     Lg = resp(log_grid)
+    Lg_fixed = resp_fixed(log_grid)
 
     # phase crossovers: Im L = 0 with Re L < 0 (and the Nyquist frequency, where L is real)
-    def g_phase(x):
+    def g_phase(x, resp=resp):
         return jnp.imag(resp(x))
 
-    neg = (jnp.real(Lg[:-1]) < 0) | (jnp.real(Lg[1:]) < 0)
-    x_pc, v_pc = _crossings(g_phase, neg, log_grid)
+    neg = (jnp.real(Lg_fixed[:-1]) < 0) | (jnp.real(Lg_fixed[1:]) < 0)
+    x_pc, v_pc = _crossings(g_phase, partial(g_phase, resp=resp_fixed), neg, log_grid)
     L_pc = resp(x_pc)
     v_pc = v_pc & (jnp.real(L_pc) < 0)
     x_pc = jnp.concatenate([x_pc, log_grid[-1:]])
@@ -407,11 +417,12 @@ def margins_from_response(resp, dt, radius, n_grid: int = N_GRID,
     gm_down = jnp.max(jnp.where(down, gm_db, -jnp.inf))
 
     # gain crossovers: log |L|^2 = 0
-    def g_mag(x):
+    def g_mag(x, resp=resp):
         L = resp(x)
         return jnp.log(jnp.real(L) ** 2 + jnp.imag(L) ** 2)
 
-    x_gc, v_gc = _crossings(g_mag, jnp.ones(log_grid.shape[0] - 1, bool), log_grid)
+    x_gc, v_gc = _crossings(g_mag, partial(g_mag, resp=resp_fixed),
+                            jnp.ones(log_grid.shape[0] - 1, bool), log_grid)
     L_gc = resp(x_gc)
     pm = jnp.degrees(jnp.angle(-jnp.where(v_gc, L_gc, -1.0)))  # 180 + arg L in (-180, 180]
     w_gc = jnp.exp(x_gc)
@@ -421,16 +432,16 @@ def margins_from_response(resp, dt, radius, n_grid: int = N_GRID,
     dm_min = jnp.min(jnp.where(v_gc, dm, jnp.inf))
 
     # peak sensitivity: min |1 + L|
-    dist = jnp.abs(1.0 + Lg)
+    dist = jnp.abs(1.0 + Lg_fixed)
     i = jnp.argmin(dist)
     lo = log_grid[jnp.maximum(i - 1, 0)]
     hi = log_grid[jnp.minimum(i + 1, log_grid.shape[0] - 1)]
 
-    def d2(x):
+    def d2(x, resp=resp):
         L = resp(x)
         return (1.0 + jnp.real(L)) ** 2 + jnp.imag(L) ** 2
 
-    x_ms = _golden_min(d2, lo, hi)
+    x_ms = _golden_min(partial(d2, resp=resp_fixed), lo, hi)
     ms = 1.0 / jnp.sqrt(d2(x_ms))
     return Margins(radius < 1.0, radius, gm_up, gm_down, pm_min, dm_min, dm_min / dt, ms,
                    jnp.where(jnp.any(v_gc), w_gc[i_pm], jnp.nan), jnp.exp(x_ms),
@@ -444,7 +455,9 @@ def loop_margins(ctrl: SISO, plant: SISO, dt, n_grid: int = N_GRID,
     # the radius decides stability only: no derivative (eig has none in reverse mode)
     radius = jnp.max(jnp.abs(jnp.linalg.eigvals(
         jax.lax.stop_gradient(closed_loop_ss(ctrl, plant).A))))
-    m = margins_from_response(lambda x: _loop_value(loop, x), dt, radius, n_grid, decades)
+    fixed = jax.lax.stop_gradient(loop)
+    m = margins_from_response(partial(_loop_value, loop), dt, radius, n_grid, decades,
+                              resp_fixed=partial(_loop_value, fixed))
     return m._replace(noise_to_torque=noise_gain(ctrl, plant))
 
 

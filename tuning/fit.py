@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import json
 import time
-from functools import partial
+from functools import lru_cache, partial
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
@@ -77,9 +77,16 @@ def default_optimizer(lr: float = DEFAULT_LR, clip: float = DEFAULT_CLIP):
     """``optax.chain(clip_by_global_norm(clip), adam(lr))``.
 
     lr is in units of the log coordinates: 0.05 moves a gain by about 5 % per iteration.
+    The same (lr, clip) gives the same object, so the compiled iteration of ``fit`` (keyed
+    by the optimiser) is reused by later runs in the process.
     """
     if not (lr > 0 and np.isfinite(lr)):
         raise InputError(f"lr={lr} is out of range; allowed (0, inf)")
+    return _optimizer(float(lr), float(clip))
+
+
+@lru_cache(maxsize=16)
+def _optimizer(lr: float, clip: float):
     return optax.chain(optax.clip_by_global_norm(clip), optax.adam(lr))
 
 
@@ -196,6 +203,55 @@ def _compile_eval(objective, param, mode, limit):
     return memoised("fit eval", (objective, param, mode, limit), build)
 
 
+class _Step(NamedTuple):
+    """Output of one compiled iteration (K members): the new state, whether the trial was
+    accepted, and the raw trial values (the start check reports them)."""
+
+    theta: Any
+    value: Any
+    grad: Any
+    radius: Any
+    opt_state: Any
+    scale: Any
+    ok: Any
+    grad_norm: Any
+    trial_value: Any
+    trial_radius: Any
+
+
+def _compile_step(objective, param, mode, limit, optimizer):
+    """One iteration of the loop (module docstring, steps 1-3) as one compiled program:
+    ``step(theta, value, grad, radius, opt_state, scale, w) -> _Step``.
+
+    With ``scale = 0`` and a zero gradient the trial point is ``theta`` itself (``clip`` of a
+    point in the box), which is how the start is evaluated by the same program.
+    """
+    def build():
+        vg = _value_and_grad_fn(objective, param, mode)
+        radius_fn = _radius_fn(param, limit)
+        applies = limit is not None and param.kind in getattr(limit, "kinds", ("ladrc",))
+        rho_max = limit.rho_max if applies else np.inf
+
+        def one(theta, w):
+            v, g = vg(theta, w)
+            return v, g, radius_fn(theta)
+
+        def step(theta, value, grad, radius, opt_state, scale, w):
+            upd, state_try = jax.vmap(optimizer.update)(grad, opt_state, theta)
+            theta_try = param.clip(theta + scale[:, None] * upd)
+            v, g, r = jax.vmap(one)(theta_try, w)
+            ok = (jnp.isfinite(v) & jnp.all(jnp.isfinite(g), axis=-1)
+                  & jnp.all(jnp.isfinite(theta_try), axis=-1) & (r < rho_max))
+            pick = partial(_pick, ok)
+            g_new = pick(g, grad)
+            return _Step(pick(theta_try, theta), pick(v, value), g_new, pick(r, radius),
+                         jax.tree_util.tree_map(pick, state_try, opt_state),
+                         jnp.where(ok, jnp.minimum(2.0 * scale, 1.0), 0.5 * scale), ok,
+                         jnp.linalg.norm(g_new, axis=-1), v, r)
+        return jax.jit(step)
+    return memoised("fit step", (objective, param, mode, limit, optimizer), build)
+
+
 def _compile_value(objective, param):
     def build():
         return jax.jit(jax.vmap(_value_fn(objective, param, remat=False)))
@@ -284,10 +340,10 @@ class _LoopState(NamedTuple):
     rec: dict  # lists of per-iteration numpy records
 
 
-def _record(rec: dict, st: _LoopState, accepted, scale_used) -> None:
+def _record(rec: dict, st: _LoopState, accepted, scale_used, grad_norm) -> None:
     rec["objective"].append(np.asarray(st.value))
     rec["theta"].append(np.asarray(st.theta))
-    rec["grad_norm"].append(np.asarray(jnp.linalg.norm(st.grad, axis=-1)))
+    rec["grad_norm"].append(np.asarray(grad_norm))
     rec["accepted"].append(np.asarray(accepted))
     rec["step_scale"].append(np.asarray(scale_used))
     rec["radius"].append(np.asarray(st.radius))
@@ -496,19 +552,7 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
     if rollouts_per_grad is None:
         rollouts_per_grad = gradient_cost(mode, param.n, objective.n_scenarios)
     rollouts_per_grad = float(rollouts_per_grad)
-    evaluate = _compile_eval(objective, param, mode, limit)
-    applies = limit is not None and param.kind in getattr(limit, "kinds", ("ladrc",))
-    rho_max = limit.rho_max if applies else np.inf
-
-    def propose(theta, grad, opt_state, scale):
-        upd, new_state = jax.vmap(optimizer.update)(grad, opt_state, theta)
-        return param.clip(theta + scale[:, None] * upd), new_state
-
-    propose = jax.jit(propose)
-
-    def accept_fn(value, grad, radius, theta):
-        return (jnp.isfinite(value) & jnp.all(jnp.isfinite(grad), axis=-1)
-                & jnp.all(jnp.isfinite(theta), axis=-1) & (radius < rho_max))
+    step = _compile_step(objective, param, mode, limit, optimizer)
 
     t_start = time.perf_counter()
     if saved is not None:
@@ -516,16 +560,19 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
         t_start -= st.elapsed
     else:
         stage(f"compiling the {mode} gradient")
-        v, g, r = evaluate(theta0, w)
-        if not bool(np.all(np.asarray(accept_fn(v, g, r, theta0)))):
+        zero = jnp.zeros(k, dtype)
+        s0 = step(theta0, zero, jnp.zeros_like(theta0), zero, opt_template, zero, w)
+        if not bool(np.all(np.asarray(s0.ok))):
             raise InputError(
                 f"the objective or its gradient is not finite at the start (objective"
-                f" {np.asarray(v).tolist()}, spectral radius {np.asarray(r).tolist()}):"
-                " the start rollout diverges; choose other start gains")
+                f" {np.asarray(s0.trial_value).tolist()}, spectral radius"
+                f" {np.asarray(s0.trial_radius).tolist()}): the start rollout diverges;"
+                " choose other start gains")
         rec = {key: [] for key in _REC_KEYS}
-        st = _LoopState(0, theta0, v, g, r, opt_template, jnp.ones(k, dtype),
-                        k * rollouts_per_grad, time.perf_counter() - t_start, rec)
-        _record(rec, st, np.ones(k, bool), np.ones(k))
+        st = _LoopState(0, s0.theta, s0.value, s0.grad, s0.radius, opt_template,
+                        jnp.ones(k, dtype), k * rollouts_per_grad, time.perf_counter() - t_start,
+                        rec)
+        _record(rec, st, np.ones(k, bool), np.ones(k), s0.grad_norm)
     stop_reason = "steps"
     stage("iterating")
     try:
@@ -533,26 +580,18 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
             if bool(np.all(np.asarray(st.scale) < min_scale)):
                 stop_reason = "min_scale"
                 break
-            theta_try, state_try = propose(st.theta, st.grad, st.opt_state, st.scale)
-            v, g, r = evaluate(theta_try, w)
-            ok = accept_fn(v, g, r, theta_try)
-
-            pick = partial(_pick, ok)
-
-            new = _LoopState(
-                st.iteration + 1, pick(theta_try, st.theta), pick(v, st.value),
-                pick(g, st.grad), pick(r, st.radius),
-                jax.tree_util.tree_map(pick, state_try, st.opt_state),
-                jnp.where(ok, jnp.minimum(2.0 * st.scale, 1.0), 0.5 * st.scale),
-                st.rollouts + k * rollouts_per_grad, time.perf_counter() - t_start, st.rec)
-            _record(st.rec, new, np.asarray(ok), np.asarray(st.scale))
+            out = step(st.theta, st.value, st.grad, st.radius, st.opt_state, st.scale, w)
+            ok = np.asarray(out.ok)
+            new = _LoopState(st.iteration + 1, out.theta, out.value, out.grad, out.radius,
+                             out.opt_state, out.scale, st.rollouts + k * rollouts_per_grad,
+                             time.perf_counter() - t_start, st.rec)
+            _record(st.rec, new, ok, np.asarray(st.scale), out.grad_norm)
             st = new  # one assignment: an interrupt sees either the old or the new state
             if checkpoint is not None and checkpoint_every and st.iteration % checkpoint_every == 0:
                 _save(checkpoint, st, fingerprint, mode, rollouts_per_grad, "running")
             if callback is not None:
                 callback(st.iteration, {"objective": np.asarray(st.value),
-                                        "theta": np.asarray(st.theta),
-                                        "accepted": np.asarray(ok)})
+                                        "theta": np.asarray(st.theta), "accepted": ok})
     except KeyboardInterrupt:
         _trim(st)
         if checkpoint is not None:
