@@ -1,14 +1,19 @@
-"""Benchmark of `ladrc-jax tune`: wall time of the default run and iterations per second.
+"""Benchmark of `ladrc-jax tune`: time to the first iteration (cold and warm compilation
+cache), wall time of the default run, iterations per second, one start vs N batched starts,
+and the final objective against another checkout's, ratios in one run.
 
-    python benchmarks/bench_tune.py                 # the default run (target <= 120 s)
-    python benchmarks/bench_tune.py --compare       # + seeds 1, 2 and tuned PID (about 4 min)
+    python benchmarks/bench_tune.py                       # cold / warm / default / starts
+    python benchmarks/bench_tune.py --root ../main        # + the same runs of another tree
+    python benchmarks/bench_tune.py --compare             # + seeds 1, 2 and tuned PID
+    python benchmarks/bench_tune.py --iterations 20 --starts 8   # a short check
 
 Each run is a fresh `ladrc-jax tune` process (compilation included, as a user sees it), in
-float32, with its report.json read back. Printed: wall time, fit time, iterations/s, the
-objective and held-out drops, random search's best at the same rollout budget and how many
-rollouts the gradient tuner needed to match it ("match"), and the iteration at which the
-objective first fell to half its start ("half"); with --compare also the same for seeds 1 and
-2, and tuned LADRC vs tuned PID (same objective, scenarios and iteration budget).
+float32, with its report.json read back. "first it" is the time from the process start to
+the first progress line of iteration 1 (stderr is not a terminal, so the progress display
+prints it), "cold" with ``LADRC_JAX_CACHE`` pointed at an empty directory, "warm" with the
+same directory again. The default run is the warm one. Columns: wall time, time to the first
+iteration, fit time, iterations/s, objective and held-out drops, random search's best at the
+same rollout budget, rollouts, and how many the tuner needed to match the baseline.
 """
 
 from __future__ import annotations
@@ -16,64 +21,125 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+_FIRST = re.compile(r"iterating 1/\d+")
 
-def run_tune(out: Path, *extra: str) -> tuple[dict, float]:
-    exe = Path(sys.executable).with_name("ladrc-jax")
-    cmd = [str(exe) if exe.exists() else "ladrc-jax", "tune", "--out", str(out), *extra]
+
+def run_tune(
+    out: Path, *extra: str, cache: Path, root: Path | None = None
+) -> tuple[dict, float, float]:
+    """(report, wall s, s to the first iteration) of one `ladrc-jax tune` process; with
+    ``root``, the package is imported from that checkout."""
+    cmd = [sys.executable, "-m", "ladrc_jax.cli", "tune", "--out", str(out), *extra]
+    env = {**os.environ, "JAX_ENABLE_X64": "0", "LADRC_JAX_CACHE": str(cache)}
+    env.pop("LADRC_JAX_QUICK", None)
+    if root is not None:
+        env["PYTHONPATH"] = str(Path(root).resolve())
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL,
-                   env={**os.environ, "JAX_ENABLE_X64": "0"})
+    first = float("nan")
+    with subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, cwd=root
+    ) as p:
+        for line in p.stderr:
+            if first != first and _FIRST.search(line):
+                first = time.perf_counter() - t0
+        rc = p.wait()
     wall = time.perf_counter() - t0
-    return json.loads((out / "report.json").read_text()), wall
+    if rc != 0:
+        raise SystemExit(f"{' '.join(cmd)} exited {rc}")
+    return json.loads((out / "report.json").read_text()), wall, first
 
 
-def _row(label: str, r: dict, wall: float) -> str:
+def _row(label: str, r: dict, wall: float, first: float) -> str:
     b = r["baseline"] or {}
     match = r["rollouts_to_match_baseline"]
-    return (f"{label:<16}{wall:>8.1f}{r['fit_time_s']:>8.1f}{r['iterations_per_s']:>8.2f}"
-            f"{r['initial']['objective']:>10.4g}{r['final']['objective']:>10.4g}"
-            f"{r['objective_drop']:>8.1%}{r['heldout']['drop']:>9.1%}"
-            f"{b.get('best_objective', float('nan')):>10.4g}{r['rollouts']:>9.0f}"
-            f"{'-' if match is None else format(match, '.0f'):>9}"
-            f"{'-' if r['iterations_to_half'] is None else r['iterations_to_half']:>6}"
-            f"  {r['gradient_mode']}")
+    return (
+        f"{label:<22}{wall:>8.1f}{first:>9.1f}{r['fit_time_s']:>8.1f}"
+        f"{r['iterations_per_s']:>7.2f}{r['final']['objective']:>10.5g}"
+        f"{r['objective_drop']:>8.1%}{r['heldout']['drop']:>9.1%}"
+        f"{b.get('best_objective', float('nan')):>10.4g}{r['rollouts']:>9.0f}"
+        f"{'-' if match is None else format(match, '.0f'):>9}"
+    )
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--compare", action="store_true",
-                    help="also seeds 1 and 2 and tuned PID")
     ap.add_argument("--iterations", type=int, default=200)
+    ap.add_argument("--starts", type=int, default=32, help="N of the batched run (0: skip)")
+    ap.add_argument(
+        "--root",
+        type=Path,
+        default=None,
+        help="another checkout: its default run too, for the objective ratio",
+    )
+    ap.add_argument("--compare", action="store_true", help="also seeds 1 and 2, tuned PID")
     args = ap.parse_args(argv)
-    print(f"cpu cores: {os.cpu_count()}, JAX float32")
-    head = (f"{'run':<16}{'wall s':>8}{'fit s':>8}{'it/s':>8}{'J init':>10}{'J final':>10}"
-            f"{'drop':>8}{'heldout':>9}{'random':>10}{'rollouts':>9}{'match':>9}{'half':>6}  mode")
+    print(f"cpu cores: {os.cpu_count()}, JAX float32, {args.iterations} iterations")
+    head = (
+        f"{'run':<22}{'wall s':>8}{'first it':>9}{'fit s':>8}{'it/s':>7}{'J final':>10}"
+        f"{'drop':>8}{'heldout':>9}{'random':>10}{'rollouts':>9}{'match':>9}"
+    )
     print(head)
     print("-" * len(head))
+    it = ["--iterations", str(args.iterations)]
+    res = {}
     with tempfile.TemporaryDirectory() as tmp:
-        runs = [("ladrc seed 0", ["--seed", "0"])]
+        tmp = Path(tmp)
+
+        def one(label, *extra, cache="cache", root=None):
+            r, wall, first = run_tune(
+                tmp / f"run{len(res)}", *it, *extra, cache=tmp / cache, root=root
+            )
+            res[label] = (r, wall, first)
+            print(_row(label, r, wall, first), flush=True)
+            return r, wall, first
+
+        if args.root is not None:
+            one("other: cold", cache="other", root=args.root)
+            one("other: warm (default)", cache="other", root=args.root)
+        one("cold")
+        one("warm (default)")
+        if args.starts:
+            one(f"--starts {args.starts}", "--starts", str(args.starts), "--baseline", "none")
         if args.compare:
-            runs += [("ladrc seed 1", ["--seed", "1"]), ("ladrc seed 2", ["--seed", "2"]),
-                     ("pid seed 0", ["--seed", "0", "--controller", "pid"])]
-        results = {}
-        for i, (label, extra) in enumerate(runs):
-            r, wall = run_tune(Path(tmp) / f"run{i}", "--iterations", str(args.iterations),
-                               *extra)
-            results[label] = r
-            print(_row(label, r, wall), flush=True)
-    if args.compare:
-        wins = sum(results[f"ladrc seed {s}"]["baseline"]["gradient_better"] for s in range(3))
-        print(f"\ngradient beats random search at equal budget on {wins}/3 seeds")
-        lad, pid = results["ladrc seed 0"], results["pid seed 0"]
-        print(f"tuned LADRC {lad['final']['objective']:.4g} vs tuned PID"
-              f" {pid['final']['objective']:.4g} (held-out {lad['heldout']['final']:.4g} vs"
-              f" {pid['heldout']['final']:.4g})")
+            for label, extra in [
+                ("seed 1", ["--seed", "1"]),
+                ("seed 2", ["--seed", "2"]),
+                ("pid seed 0", ["--controller", "pid"]),
+            ]:
+                one(label, *extra)
+    _, w, _ = res["warm (default)"]
+    c = res["cold"]
+    print(
+        f"\ntime to the first iteration: cold {c[2]:.1f} s, warm"
+        f" {res['warm (default)'][2]:.1f} s; default tune {w:.1f} s wall"
+    )
+    if args.starts:
+        rs, ws, _ = res[f"--starts {args.starts}"]
+        r1 = res["warm (default)"][0]
+        s = rs["starts"]
+        print(
+            f"--starts {args.starts}: fit {rs['fit_time_s']:.1f} s = "
+            f"{rs['fit_time_s'] / r1['fit_time_s']:.2f} x one start's fit"
+            f" ({r1['fit_time_s']:.1f} s); best {s['best_objective']:.5g} (start"
+            f" {s['best_start']}), default start {s['default_objective']:.5g}, median"
+            f" {s['median_objective']:.5g}, worst {s['worst_objective']:.5g};"
+            f" {s['in_best_basin']}/{s['n']} in the best basin, the default start"
+            f" {'is' if s['default_in_best_basin'] else 'is not'}"
+        )
+    if args.root is not None:
+        ro = res["other: warm (default)"][0]["final"]["objective"]
+        rt = res["warm (default)"][0]["final"]["objective"]
+        print(
+            f"final objective: this tree {rt:.6g}, other {ro:.6g} (ratio {rt / ro:.4f});"
+            f" default wall {w:.1f} s vs {res['other: warm (default)'][1]:.1f} s"
+        )
     return 0
 
 

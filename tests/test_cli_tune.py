@@ -172,3 +172,20 @@ def test_final_gains_file_loads_back(full_run):
     for k in ("wc", "wo", "b0"):
         np.testing.assert_array_equal(np.asarray(getattr(g, k)), r["final"]["gains"][k])
     assert main(["simulate", "--gains", str(out / "gains.toml"), "--dt", "0.001"]) == 0
+
+
+def test_starts_run_as_one_batch_whose_start_0_is_the_single_run(tmp_path):
+    """--starts 3: start 0 of the batched run follows the single-start run exactly (same
+    start, same steps); the report names the best start and the spread."""
+    args = [*TINY, "--iterations", "2", "--baseline", "none"]
+    assert main(["tune", *args, "--out", str(tmp_path / "one")]) == 0
+    assert main(["tune", *args, "--starts", "3", "--out", str(tmp_path / "three")]) == 0
+    one = json.loads((tmp_path / "one" / "report.json").read_text())
+    three = json.loads((tmp_path / "three" / "report.json").read_text())
+    s = three["starts"]
+    assert one["starts"] is None and s["n"] == 3 and len(s["final_objective"]) == 3
+    np.testing.assert_allclose(s["final_objective"][0], one["history"]["objective"][-1],
+                               rtol=1e-9)
+    assert s["best_objective"] == min(s["final_objective"])
+    assert three["history"]["objective"][-1] == pytest.approx(s["best_objective"], rel=1e-12)
+    assert s["rollouts_total"] == 3 * s["rollouts_per_start"] == 3 * three["rollouts"]

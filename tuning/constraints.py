@@ -192,7 +192,9 @@ class MarginLimit(StabilityLimit):
 
     def barrier(self, gains):
         """weight * sum over joints and constraints of b(s) (module docstring); inf outside."""
-        _, slack, _, _ = self.values_and_slack(gains)
+        return self._barrier_of(self.values_and_slack(gains)[1])
+
+    def _barrier_of(self, slack: dict):
         if not slack:
             return jnp.zeros((), jnp.result_type(float))
         s = jnp.stack(list(slack.values()))
@@ -219,6 +221,13 @@ class MarginLimit(StabilityLimit):
         feasible = bool(st.all() and all(np.all(v > 0) for v in slack.values())
                         and np.all(np.asarray(rad) < self.rho_max))
         return MarginReport(values, slack, st, feasible)
+
+
+    def barrier_value(self, gains) -> float:
+        """``barrier(gains)`` as a float, from the compiled program of ``report``."""
+        from ladrc_jax.params import as_arrays
+
+        return float(self._barrier_of(_report_jit(self, as_arrays(gains))[1]))
 
 
 # MarginLimit hashes by identity (eq=False) and carries arrays: a static jit argument
