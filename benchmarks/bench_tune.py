@@ -3,7 +3,7 @@ cache), wall time of the default run, iterations per second, one start vs N batc
 and the final objective against another checkout's, ratios in one run.
 
     python benchmarks/bench_tune.py                       # cold / warm / default / starts
-    python benchmarks/bench_tune.py --root ../main        # + the same runs of another tree
+    python benchmarks/bench_tune.py --root ../other       # + the same runs of another tree
     python benchmarks/bench_tune.py --compare             # + seeds 1, 2 and tuned PID
     python benchmarks/bench_tune.py --iterations 20 --starts 8   # a short check
 
