@@ -171,7 +171,7 @@ def test_stale_temporaries_are_removed_and_a_mode_change_is_refused(tmp_path):
 
 
 def test_resume_and_fresh_runs_are_checked_before_any_work(tmp_path, saved_run):
-    from tuning.fit import check_fresh, check_resume
+    from tuning.run_state import check_fresh, check_resume
 
     ck = tmp_path / "ck.npz"
     with pytest.raises(InputError, match="no checkpoint"):

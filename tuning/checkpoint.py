@@ -24,7 +24,7 @@ from ladrc_jax.errors import InputError
 from ladrc_jax.io import atomic_write, json_safe
 
 FORMAT = "ladrc-jax-tune-checkpoint"
-VERSION = 2  # 2: "version" key, validated run state (tuning.fit.check_state)
+VERSION = 2  # 2: "version" key, validated run state (tuning.run_state.check_state)
 
 
 class CheckpointError(InputError):
@@ -57,7 +57,7 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[dict, dict]:
     -------
     (arrays, meta). ``CheckpointError`` if the file cannot be read, is not a checkpoint or
     has another format version; the arrays' contents are checked by the reader of the state
-    (``tuning.fit.check_state``).
+    (``tuning.run_state.check_state``).
     """
     path = Path(path)
     try:

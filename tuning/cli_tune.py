@@ -139,8 +139,8 @@ def _preflight(args, out: Path, ckpt: Path) -> None:
     output directory that cannot be written."""
     from ladrc_jax.cli import UsageError, prepare_out
     from ladrc_jax.errors import InputError
-    from tuning.fit import check_fresh, check_resume
     from tuning.objective import check_unique
+    from tuning.run_state import check_fresh, check_resume
 
     try:
         check_unique(args.scenarios)

@@ -28,18 +28,16 @@ count, so a search baseline can be given the same budget, and two identical runs
 same (``measure_costs`` still times both modes for ``mode="auto"``; the loop-margin
 evaluations of constrained tuning are not counted: they cost well under one rollout).
 
-Checkpoints: with ``checkpoint=path`` the complete loop state (theta, objective, gradient,
-optimiser state, step scale, history) is saved atomically every ``checkpoint_every``
+Checkpoints: with ``checkpoint=path`` the complete loop state (``tuning.run_state``: theta,
+objective, gradient, optimiser state, step scale, history) is saved atomically every ``checkpoint_every``
 iterations, at the end, and when the run is interrupted (KeyboardInterrupt, then re-raised).
 ``resume=True`` continues from it and reproduces the uninterrupted run.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from functools import lru_cache, partial
-from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -48,15 +46,9 @@ import numpy as np
 import optax
 
 from ladrc_jax.errors import InputError
-from ladrc_jax.io import json_safe
 from tuning.cache import memoised
 from tuning.checkpoint import (
-    CheckpointError,
-    flatten_tree,
-    load_checkpoint,
     remove_stale_temporaries,
-    save_checkpoint,
-    unflatten_tree,
 )
 from tuning.objective import Objective, Weights
 from tuning.parameterization import (
@@ -65,6 +57,14 @@ from tuning.parameterization import (
     check_start,
     default_limit,
     parameterization,
+)
+from tuning.run_state import (
+    REC_KEYS,
+    LoopState,
+    load_state,
+    record,
+    run_fingerprint,
+    save_state,
 )
 
 MODES = ("auto", "forward", "reverse")
@@ -219,7 +219,7 @@ class _Step(NamedTuple):
     trial_radius: Any
 
 
-def _compile_step(objective, param, mode, limit, optimizer):
+def compile_step(objective, param, mode, limit, optimizer):
     """One iteration of the loop (module docstring, steps 1-3) as one compiled program:
     ``step(theta, value, grad, radius, opt_state, scale, w) -> _Step``.
 
@@ -327,195 +327,6 @@ def choose_mode(costs: dict) -> str:
 # the loop (members batched: K = 1 for fit, K weights for a Pareto front)
 
 
-class _LoopState(NamedTuple):
-    iteration: int
-    theta: Any  # (K, n)
-    value: Any  # (K,)
-    grad: Any  # (K, n)
-    radius: Any  # (K,)
-    opt_state: Any
-    scale: Any  # (K,)
-    rollouts: float
-    elapsed: float
-    rec: dict  # lists of per-iteration numpy records
-
-
-def _record(rec: dict, st: _LoopState, accepted, scale_used, grad_norm) -> None:
-    rec["objective"].append(np.asarray(st.value))
-    rec["theta"].append(np.asarray(st.theta))
-    rec["grad_norm"].append(np.asarray(grad_norm))
-    rec["accepted"].append(np.asarray(accepted))
-    rec["step_scale"].append(np.asarray(scale_used))
-    rec["radius"].append(np.asarray(st.radius))
-    rec["rollouts"].append(np.asarray(st.rollouts))
-    rec["wall_time_s"].append(np.asarray(st.elapsed))
-
-
-_REC_KEYS = ("objective", "theta", "grad_norm", "accepted", "step_scale", "radius", "rollouts",
-             "wall_time_s")
-
-
-def _state_arrays(st: _LoopState) -> dict:
-    arrays = {"theta": st.theta, "value": st.value, "grad": st.grad, "radius": st.radius,
-              "scale": st.scale}
-    arrays = {k: np.asarray(v) for k, v in arrays.items()}
-    arrays.update(flatten_tree("opt_", st.opt_state))
-    for k in _REC_KEYS:
-        arrays[f"rec_{k}"] = np.stack(st.rec[k])
-    return arrays
-
-
-def _fingerprint(objective, param, k, meta) -> dict:
-    fp = {"kind": param.kind, "names": list(param.names), "members": int(k),
-          "scenarios": list(objective.names), "n_steps": int(objective.n_steps),
-          "user": meta or {}}
-    return json.loads(json.dumps(json_safe(fp), allow_nan=False))  # as it reads back
-
-
-def _save(path, st: _LoopState, fingerprint, mode, rpg, stop_reason):
-    meta = {"iteration": st.iteration, "rollouts": st.rollouts, "elapsed": st.elapsed,
-            "mode": mode, "rollouts_per_grad": rpg, "stop_reason": stop_reason,
-            "fingerprint": fingerprint}
-    save_checkpoint(path, _state_arrays(st), meta)
-
-
-# shapes of the state arrays and (after the iteration axis) of the records; K members,
-# n free coordinates
-_STATE_SHAPES = {"theta": ("K", "n"), "value": ("K",), "grad": ("K", "n"), "radius": ("K",),
-                 "scale": ("K",)}
-_REC_SHAPES = {"objective": ("K",), "theta": ("K", "n"), "grad_norm": ("K",),
-               "accepted": ("K",), "step_scale": ("K",), "radius": ("K",), "rollouts": (),
-               "wall_time_s": ()}
-
-
-def _meta_number(path, meta, key, *, integer=False, lo=0.0, lo_open=False):
-    v = meta.get(key)
-    ok_type = isinstance(v, int) if integer else isinstance(v, (int, float))
-    if not ok_type or isinstance(v, bool) or not np.isfinite(v) or v < lo or (lo_open and
-                                                                            v == lo):
-        want = "an integer" if integer else "a finite number"
-        raise CheckpointError(path, f"metadata {key!r} is {v!r}; expected {want}"
-                              f" {'>' if lo_open else '>='} {lo:g}")
-    return v
-
-
-def check_state(path, arrays: dict, meta: dict) -> tuple[int, int]:
-    """Check that a checkpoint holds one consistent run state, before anything is computed.
-
-    The metadata types and ranges (iteration, rollouts, mode, ...), the state arrays' shapes
-    (K members, n coordinates) and dtypes, finite values, one record per iteration 0 ..
-    ``iteration``, and the state equal to the last record. ``CheckpointError`` naming the
-    first problem.
-
-    Returns
-    -------
-    (K, n).
-    """
-    it = _meta_number(path, meta, "iteration", integer=True)
-    _meta_number(path, meta, "rollouts")
-    _meta_number(path, meta, "elapsed")
-    _meta_number(path, meta, "rollouts_per_grad", lo_open=True)
-    if meta.get("mode") not in ("forward", "reverse"):
-        raise CheckpointError(path, f"metadata 'mode' is {meta.get('mode')!r}; expected"
-                              " 'forward' or 'reverse'")
-    if not isinstance(meta.get("fingerprint"), dict):
-        raise CheckpointError(path, "metadata 'fingerprint' is missing")
-    names = list(_STATE_SHAPES) + [f"rec_{k}" for k in _REC_SHAPES]
-    missing = [k for k in names if k not in arrays]
-    if missing:
-        raise CheckpointError(path, f"array(s) {missing} missing")
-    theta = arrays["theta"]
-    if theta.ndim != 2 or 0 in theta.shape:
-        raise CheckpointError(path, f"'theta' has shape {theta.shape}; expected (K, n)")
-    k, n = theta.shape
-    sizes = {"K": k, "n": n}
-
-    def check(name, a, shape, kinds):
-        want = tuple(sizes.get(d, d) for d in shape)
-        if a.shape != want:
-            raise CheckpointError(path, f"{name!r} has shape {a.shape}; expected {want}"
-                                  f" (iteration {it}, {k} member(s), {n} coordinate(s))")
-        if a.dtype.kind not in kinds:
-            raise CheckpointError(path, f"{name!r} has dtype {a.dtype}; expected a float array")
-
-    if theta.dtype.kind != "f":
-        raise CheckpointError(path, f"'theta' has dtype {theta.dtype}; expected a float array")
-    for key, shape in _STATE_SHAPES.items():
-        check(key, arrays[key], shape, "f")
-    for key, shape in _REC_SHAPES.items():
-        check(f"rec_{key}", arrays[f"rec_{key}"], (it + 1, *shape), "b" if key == "accepted"
-              else "f")
-    for key in ("theta", "grad", "radius", "scale", "rec_theta", "rec_rollouts"):
-        if not np.all(np.isfinite(arrays[key])):
-            raise CheckpointError(path, f"{key!r} holds NaN or inf")
-    if not np.array_equal(theta, arrays["rec_theta"][-1]):
-        raise CheckpointError(path, f"'theta' differs from the record of iteration {it}")
-    if not np.allclose(arrays["rec_rollouts"][-1], meta["rollouts"]):
-        raise CheckpointError(path, f"metadata 'rollouts' {meta['rollouts']!r} differs from"
-                              f" the record of iteration {it}")
-    return k, n
-
-
-def check_resume(path, mode: str = "auto", steps: int | None = None) -> dict:
-    """Before any work: ``path`` is a usable checkpoint (``check_state``) that a resume with
-    ``mode`` and ``steps`` can continue; returns its metadata. ``CheckpointError`` for an
-    unusable file, ``InputError`` for a mode or step count it cannot continue with."""
-    if not Path(path).is_file():
-        raise InputError(f"argument --resume: no checkpoint {str(path)!r} to resume from")
-    arrays, meta = load_checkpoint(path)
-    check_state(path, arrays, meta)
-    _check_continuation(path, meta, mode, steps)
-    return meta
-
-
-def _check_continuation(path, meta: dict, mode: str, steps: int | None) -> None:
-    if mode not in ("auto", meta["mode"]):
-        raise InputError(f"checkpoint {path} was written in {meta['mode']} mode; mode={mode!r}"
-                         f" is not allowed on resume (give {meta['mode']!r} or 'auto')")
-    if steps is not None and meta["iteration"] > steps:
-        raise InputError(f"checkpoint {path} is at iteration {meta['iteration']}, beyond"
-                         f" steps={steps}; allowed steps >= {meta['iteration']}")
-
-
-def check_fresh(path, force: bool = False) -> None:
-    """Before a run that starts over: refuse to replace the checkpoint ``path`` of an earlier
-    run (``InputError``) unless ``force``, which removes it."""
-    path = Path(path)
-    if path.exists() and not force:
-        raise InputError(f"checkpoint {path} of an earlier run exists; continue it with"
-                         " --resume, or remove it to start over")
-    if force:
-        path.unlink(missing_ok=True)
-
-
-def _load(path, fingerprint, opt_template, dtype, steps, mode):
-    arrays, meta = load_checkpoint(path)
-    k, n = check_state(path, arrays, meta)
-    saved = meta["fingerprint"]
-    if saved != fingerprint:
-        diff = sorted(k for k in set(saved) | set(fingerprint)
-                      if saved.get(k) != fingerprint.get(k))
-        raise InputError(f"checkpoint {str(path)!r} belongs to a different run (differs in"
-                         f" {diff}); remove it or drop --resume")
-    _check_continuation(path, meta, mode, steps)
-    want = tuple(np.shape(jax.tree_util.tree_leaves(opt_template)[0]))[:1]
-    if (k,) != want or np.dtype(arrays["theta"].dtype) != np.dtype(dtype):
-        raise InputError(f"checkpoint {path} holds {k} member(s) of {n} coordinates in"
-                         f" {arrays['theta'].dtype}; this run has {want[0]} in"
-                         f" {np.dtype(dtype)}")
-    try:
-        opt_state = unflatten_tree("opt_", arrays, opt_template)
-    except InputError as exc:
-        raise CheckpointError(path, str(exc)) from None
-    rec = {key: list(arrays[f"rec_{key}"]) for key in _REC_KEYS}
-    st = _LoopState(int(meta["iteration"]), jnp.asarray(arrays["theta"], dtype),
-                    jnp.asarray(arrays["value"], dtype), jnp.asarray(arrays["grad"], dtype),
-                    jnp.asarray(arrays["radius"], dtype), opt_state,
-                    jnp.asarray(arrays["scale"], dtype), float(meta["rollouts"]),
-                    float(meta["elapsed"]), rec)
-    return st, meta
-
-
 def run_members(objective: Objective, param: Parameterization, theta0, weights_batched, optimizer,
          steps: int, *, mode: str, limit, rollouts_per_grad, checkpoint, checkpoint_every,
          resume, callback, min_scale, meta, stage=None):
@@ -532,7 +343,7 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
     theta0 = jnp.atleast_2d(jnp.asarray(theta0, jnp.result_type(float)))
     k, dtype = theta0.shape[0], theta0.dtype
     w = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), weights_batched)
-    fingerprint = _fingerprint(objective, param, k, meta)
+    fingerprint = run_fingerprint(objective, param, k, meta)
     opt_template = jax.vmap(optimizer.init)(theta0)
     saved = None
     if checkpoint is not None:
@@ -540,7 +351,7 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
     if resume:
         if checkpoint is None:
             raise InputError("resume=True needs checkpoint=PATH")
-        saved, saved_meta = _load(checkpoint, fingerprint, opt_template, dtype, steps, mode)
+        saved, saved_meta = load_state(checkpoint, fingerprint, opt_template, dtype, steps, mode)
         mode = saved_meta["mode"]
         rollouts_per_grad = float(saved_meta["rollouts_per_grad"])
     if mode not in MODES:
@@ -552,7 +363,7 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
     if rollouts_per_grad is None:
         rollouts_per_grad = gradient_cost(mode, param.n, objective.n_scenarios)
     rollouts_per_grad = float(rollouts_per_grad)
-    step = _compile_step(objective, param, mode, limit, optimizer)
+    step = compile_step(objective, param, mode, limit, optimizer)
 
     t_start = time.perf_counter()
     if saved is not None:
@@ -568,11 +379,11 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
                 f" {np.asarray(s0.trial_value).tolist()}, spectral radius"
                 f" {np.asarray(s0.trial_radius).tolist()}): the start rollout diverges;"
                 " choose other start gains")
-        rec = {key: [] for key in _REC_KEYS}
-        st = _LoopState(0, s0.theta, s0.value, s0.grad, s0.radius, opt_template,
+        rec = {key: [] for key in REC_KEYS}
+        st = LoopState(0, s0.theta, s0.value, s0.grad, s0.radius, opt_template,
                         jnp.ones(k, dtype), k * rollouts_per_grad, time.perf_counter() - t_start,
                         rec)
-        _record(rec, st, np.ones(k, bool), np.ones(k), s0.grad_norm)
+        record(rec, st, np.ones(k, bool), np.ones(k), s0.grad_norm)
     stop_reason = "steps"
     stage("iterating")
     try:
@@ -582,24 +393,24 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
                 break
             out = step(st.theta, st.value, st.grad, st.radius, st.opt_state, st.scale, w)
             ok = np.asarray(out.ok)
-            new = _LoopState(st.iteration + 1, out.theta, out.value, out.grad, out.radius,
+            new = LoopState(st.iteration + 1, out.theta, out.value, out.grad, out.radius,
                              out.opt_state, out.scale, st.rollouts + k * rollouts_per_grad,
                              time.perf_counter() - t_start, st.rec)
-            _record(st.rec, new, ok, np.asarray(st.scale), out.grad_norm)
+            record(st.rec, new, ok, np.asarray(st.scale), out.grad_norm)
             st = new  # one assignment: an interrupt sees either the old or the new state
             if checkpoint is not None and checkpoint_every and st.iteration % checkpoint_every == 0:
-                _save(checkpoint, st, fingerprint, mode, rollouts_per_grad, "running")
+                save_state(checkpoint, st, fingerprint, mode, rollouts_per_grad, "running")
             if callback is not None:
                 callback(st.iteration, {"objective": np.asarray(st.value),
                                         "theta": np.asarray(st.theta), "accepted": ok})
     except KeyboardInterrupt:
         _trim(st)
         if checkpoint is not None:
-            _save(checkpoint, st, fingerprint, mode, rollouts_per_grad, "interrupted")
+            save_state(checkpoint, st, fingerprint, mode, rollouts_per_grad, "interrupted")
         raise
     if checkpoint is not None:
-        _save(checkpoint, st, fingerprint, mode, rollouts_per_grad, stop_reason)
-    recs = {key: np.stack(st.rec[key]) for key in _REC_KEYS}
+        save_state(checkpoint, st, fingerprint, mode, rollouts_per_grad, stop_reason)
+    recs = {key: np.stack(st.rec[key]) for key in REC_KEYS}
     return recs, mode, rollouts_per_grad, stop_reason
 
 
@@ -609,9 +420,9 @@ def _pick(ok, new, old):
     return jnp.where(m, new, old)
 
 
-def _trim(st: _LoopState) -> None:
+def _trim(st: LoopState) -> None:
     """Drop records past st.iteration (an interrupt between record and state update)."""
-    for key in _REC_KEYS:
+    for key in REC_KEYS:
         del st.rec[key][st.iteration + 1:]
 
 
@@ -621,7 +432,7 @@ def history_of(param: Parameterization, recs: dict, mode, rpg, stop_reason,
     theta = recs["theta"]
     gains = jax.vmap(jax.vmap(param.to_gains))(jnp.asarray(theta))
     gains = type(gains)(*(np.asarray(f) for f in gains))
-    h = {k: recs[k] for k in _REC_KEYS}
+    h = {k: recs[k] for k in REC_KEYS}
     if squeeze:
         h = {k: (v[:, 0] if v.ndim >= 2 else v) for k, v in h.items()}
         gains = type(gains)(*(f[:, 0] for f in gains))

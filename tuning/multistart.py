@@ -136,9 +136,9 @@ def finite_starts(objective, param, thetas, weights, optimizer, mode, limit):
     """Starts whose objective or gradient is not finite (a diverging rollout) moved halfway
     towards start 0, up to ``_HALVINGS`` times, evaluated by the compiled iteration of
     ``tuning.fit`` (a zero step), the program the run then uses. Returns (theta, moved)."""
-    from tuning.fit import _compile_step
+    from tuning.fit import compile_step
 
-    step = _compile_step(objective, param, mode, limit, optimizer)
+    step = compile_step(objective, param, mode, limit, optimizer)
     th = np.array(thetas, float)
     moved = np.zeros(len(th), bool)
     dtype = jnp.result_type(float)
