@@ -2,6 +2,7 @@
 
 # first: XLA_FLAGS must be set before anything makes JAX create its backend
 from ladrc_jax import xla_options  # noqa: F401
+from ladrc_jax.clik import ESCAPES, clik_reference
 from ladrc_jax.dynamics import (
                                 armature_for_gains,
                                 base_coefficients,
@@ -35,15 +36,12 @@ from ladrc_jax.params import (
                                 paper_gains,
 )
 from ladrc_jax.planner import (
-                                ESCAPES,
                                 OctagonPlan,
-                                Reference,
-                                check_reference,
-                                clik_reference,
                                 octagon_reference,
                                 quintic_coefficients,
-                                time_warp,
 )
+from ladrc_jax.reference import Reference, check_reference
+from ladrc_jax.time_warp import time_warp
 
 __version__ = "0.1.0"
 from ladrc_jax.controllers import (

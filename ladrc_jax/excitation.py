@@ -22,7 +22,7 @@ import numpy as np
 from ladrc_jax.errors import InputError
 from ladrc_jax.kinematics import forward_kinematics, jacobian, jacobian_dot
 from ladrc_jax.params import ArmParams, check_range
-from ladrc_jax.planner import Reference
+from ladrc_jax.reference import Reference
 from ladrc_jax.regressor import regressor
 
 

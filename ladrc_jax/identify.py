@@ -188,7 +188,7 @@ def _replay_error(pi, friction_vel, dt, q0, qd0, tau, y):
     """
     from ladrc_jax.controllers import ReplayTorques
     from ladrc_jax.loop import PlantState, run_loop
-    from ladrc_jax.planner import Reference
+    from ladrc_jax.reference import Reference
     from ladrc_jax.scenarios import scenario
 
     angles = jnp.concatenate([q0[None], y])

@@ -21,7 +21,7 @@ from ladrc_jax.dynamics import accelerations
 from ladrc_jax.errors import InputError
 from ladrc_jax.io import atomic_write
 from ladrc_jax.params import check_gains
-from ladrc_jax.planner import Reference
+from ladrc_jax.reference import Reference
 from ladrc_jax.regressor import coefficients
 
 REQUIRED = ("t", "q1", "q2", "tau1", "tau2")

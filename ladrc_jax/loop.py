@@ -42,7 +42,7 @@ from ladrc_jax.errors import InputError
 from ladrc_jax.kinematics import forward_kinematics
 from ladrc_jax.observer import ESO_METHODS
 from ladrc_jax.params import ArmParams, LADRCGains, check_range, is_concrete
-from ladrc_jax.planner import Reference
+from ladrc_jax.reference import Reference
 
 __all__ = [
     "INTEGRATORS",

@@ -40,8 +40,8 @@ CLIK_KEYS = (
 
 
 def clik_options(t: Table) -> dict:
-    """The optional CLIK keys of a plan table (``planner.clik_reference``'s defaults)."""
-    from ladrc_jax.planner import ESCAPES
+    """The optional CLIK keys of a plan table (``clik.clik_reference``'s defaults)."""
+    from ladrc_jax.clik import ESCAPES
 
     opts = {}
     for key, unit in CLIK_KEYS:

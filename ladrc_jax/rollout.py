@@ -18,8 +18,8 @@ from ladrc_jax.errors import InputError, InputTypeError
 from ladrc_jax.limits import check_rollout_memory
 from ladrc_jax.loop import LoopOptions, Reducer, StepRecord, check_loop, reference_dt, run_loop
 from ladrc_jax.params import ArmParams, as_arrays, check_arm, check_gains
-from ladrc_jax.planner import Reference, check_reference
 from ladrc_jax.precision import check_roundoff
+from ladrc_jax.reference import Reference, check_reference
 
 __all__ = ["Trajectory", "trajectory_reducer", "loss_reducer", "loop_options", "simulate",
            "rollout_loss"]

@@ -19,7 +19,8 @@ from ladrc_jax import scenarios as sc
 from ladrc_jax.io import text_value
 from ladrc_jax.metrics import tracking_metrics
 from ladrc_jax.params import ArmParams, paper_gains
-from ladrc_jax.planner import OctagonPlan, Reference, octagon_reference
+from ladrc_jax.planner import OctagonPlan, octagon_reference
+from ladrc_jax.reference import Reference
 from ladrc_jax.rollout import simulate
 
 DEMO_SCENARIOS = ("nominal", "payload", "corner_steps", "edge_steps")

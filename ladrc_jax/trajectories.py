@@ -1,7 +1,7 @@
 """References beyond the octagon: waypoints, a circle, and samples from a CSV file.
 
-Every Cartesian path is turned into joint references by the planner's CLIK
-(``planner.clik_reference``: eq. 15, RK4 at the period, the smooth escape when the path
+Every Cartesian path is turned into joint references by CLIK
+(``clik.clik_reference``: eq. 15, RK4 at the period, the smooth escape when the path
 starts on the singular set) after the workspace and singularity checks of the octagon: the
 path must keep |l1 - l2| + margin <= r <= l1 + l2 - margin, except that a path may start on
 the outer circle (the paper's hanging start A) and leave it.
@@ -26,17 +26,13 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from ladrc_jax.clik import clik_reference
 from ladrc_jax.errors import InputError
 from ladrc_jax.kinematics import forward_kinematics, jacobian, jacobian_dot
 from ladrc_jax.params import ArmParams, check_arm, check_range
-from ladrc_jax.planner import (
-    Reference,
-    cartesian_path,
-    clik_reference,
-    path_tables,
-    quintic_coefficients,
-    warp_lag,
-)
+from ladrc_jax.planner import cartesian_path, path_tables, quintic_coefficients
+from ladrc_jax.reference import Reference
+from ladrc_jax.time_warp import warp_lag
 
 CLIK_DEFAULTS = dict(alpha=None, delta=0.05, c2=1.0, blend_time=0.15)  # alpha: clik_alpha(dt)
 
@@ -133,7 +129,7 @@ def waypoint_reference(
     arm: ArmParams, dt: float, plan: WaypointPlan, *, margin: float = 0.02, **clik
 ) -> Reference:
     """Joint reference through ``plan``'s waypoints (CLIK; ``clik`` as in
-    ``planner.clik_reference``: alpha, delta, c2, blend_time, escape, q0, elbow).
+    ``clik.clik_reference``: alpha, delta, c2, blend_time, escape, q0, elbow).
 
     Returns
     -------
@@ -155,7 +151,7 @@ def waypoint_reference(
 
 def _clik_of(arm, dt, duration, tables, fn, clik):
     """CLIK of the path ``fn(t, *tables)``; a ``start_ramp`` in ``clik`` warps it
-    (``planner.time_warp``) and lengthens it by the lag."""
+    (``time_warp.time_warp``) and lengthens it by the lag."""
     ramp = float(clik.get("start_ramp", 0.0))
     n = int(round((duration + warp_lag(ramp)) / dt)) + 1
     dtype = jnp.result_type(float)
