@@ -53,3 +53,15 @@ def test_inverse_kinematics_round_trip_both_branches(elbow):
     np.testing.assert_allclose(lj.forward_kinematics(ARM, back), p, atol=1e-12)
     wrapped = np.angle(np.exp(1j * (np.asarray(back) - q)))
     np.testing.assert_allclose(wrapped, 0.0, atol=1e-7)
+
+
+def test_kinematics_gradient_in_link_length_matches_differences():
+    """jax.grad of the end-effector position with respect to l2 equals central differences
+    (and is the unit vector along link 2, which is what l2 scales)."""
+    q = np.array([0.2, 1.0])
+    x = lambda l2: lj.forward_kinematics(ARM._replace(l2=l2), q)  # noqa: E731
+    g = np.asarray(jax.jacfwd(x)(0.2))
+    h = 1e-6
+    fd = (np.asarray(x(0.2 + h)) - np.asarray(x(0.2 - h))) / (2 * h)
+    np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-9)
+    assert np.linalg.norm(g) == pytest.approx(1.0, rel=1e-9)
