@@ -134,6 +134,7 @@ def run_excite(args) -> int:
 def run_identify(args) -> int:
     import ladrc_jax as lj
     from ladrc_jax import identify as idf
+    from ladrc_jax import identify_report as report
     from ladrc_jax.files import save_arm
     from ladrc_jax.io import write_json
     from ladrc_jax.logs import read_log
@@ -152,12 +153,12 @@ def run_identify(args) -> int:
     lj.check_arm(arm)
     out = prepare_out(args.out, args.force)
     save_arm(out / "arm.toml", arm, header=f"identified from {args.log.name}")
-    summary = idf.summary(res, log, arm)
+    summary = report.summary(res, log, arm)
     summary["b_range"] = input_gain_range(arm)
     summary["wall_s"] = time.perf_counter() - start
     write_json(out / "summary.json", summary)
-    idf.write_residuals(out / "residuals.csv", res, log, f, args.cutoff)
-    idf.save_replay_figure(out / "identify.png", res, log, f, args.cutoff)
-    print("\n".join(idf.summary_lines(summary)))
+    report.write_residuals(out / "residuals.csv", res, log, f, args.cutoff)
+    report.save_replay_figure(out / "identify.png", res, log, f, args.cutoff)
+    print("\n".join(report.summary_lines(summary)))
     print(f"wrote {out}/arm.toml, summary.json, residuals.csv, identify.png")
     return 0
