@@ -47,8 +47,9 @@ def wrap_angle(a):
 
 def _solve2(J, c):
     det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
-    return jnp.stack([(J[1, 1] * c[0] - J[0, 1] * c[1]) / det,
-                      (J[0, 0] * c[1] - J[1, 0] * c[0]) / det])
+    return jnp.stack(
+        [(J[1, 1] * c[0] - J[0, 1] * c[1]) / det, (J[0, 0] * c[1] - J[1, 0] * c[0]) / det]
+    )
 
 
 def _clik_velocity(arm, q, p, v, r, alpha):
@@ -76,6 +77,7 @@ def _clik_scan(velocity, q0, rows, dt):
     derivative of the velocity along the flow: the jvp of ``velocity`` in (q, p, v, r) with
     tangents (qd, v, a, dr).
     """
+
     def step(q, row):
         p0, v0, a0, r0, dr0, ph, vh, rh, p1, v1, r1 = row
         w, wdot = jax.jvp(velocity, (q, p0, v0, r0), (velocity(q, p0, v0, r0), v0, a0, dr0))
@@ -91,8 +93,19 @@ def _rows(P, V, A, k0: int, n: int, dt, start_ramp: float):
     """Per-step rows of ``_clik_scan`` for steps k0 .. n - 1 from half-step tables."""
     i = 2 * jnp.arange(k0, n)
     _, R, dR = time_warp(jnp.arange(2 * n + 1) * (dt / 2), start_ramp)
-    return (P[i], V[i], A[i], R[i], dR[i], P[i + 1], V[i + 1], R[i + 1], P[i + 2], V[i + 2],
-            R[i + 2])
+    return (
+        P[i],
+        V[i],
+        A[i],
+        R[i],
+        dR[i],
+        P[i + 1],
+        V[i + 1],
+        R[i + 1],
+        P[i + 2],
+        V[i + 2],
+        R[i + 2],
+    )
 
 
 def ik_branch(arm: ArmParams, p, elbow):
@@ -151,8 +164,9 @@ def _blend(arm, q0, P, V, A, kb: int, dt, c2, ramp_time: float, blend_time, star
 
 
 @partial(jax.jit, static_argnames=("n", "kb", "escape", "ramp_time", "start_ramp"))
-def _reference(arm, P, V, A, q0, dt, alpha, delta, c2, blend_time, n, kb, escape, ramp_time,
-               start_ramp):
+def _reference(
+    arm, P, V, A, q0, dt, alpha, delta, c2, blend_time, n, kb, escape, ramp_time, start_ramp
+):
     if escape == "paper":
         vel = partial(_paper_velocity, arm, alpha=alpha, delta=delta, c2=c2)
     else:
@@ -165,12 +179,11 @@ def _reference(arm, P, V, A, q0, dt, alpha, delta, c2, blend_time, n, kb, escape
         if n - 1 > kb:  # CLIK from the inverse kinematics at t = T, where the blend ends
             start = ik_branch(arm, P[2 * kb], jnp.sign(c2)) + (q0 - wrap_angle(q0))
             clik = _clik_scan(vel, start, _rows(P, V, A, kb, n, dt, start_ramp), dt)
-            q, qd, qdd = (jnp.concatenate([b[:-1], c]) for b, c in zip(blend, clik,
-                                                                        strict=True))
+            q, qd, qdd = (jnp.concatenate([b[:-1], c]) for b, c in zip(blend, clik, strict=True))
         else:
             q, qd, qdd = (b[:n] for b in blend)
     t = jnp.arange(n, dtype=dt.dtype) * dt
-    return Reference(t, q, qd, qdd, P[0:2 * n:2], V[0:2 * n:2], A[0:2 * n:2])
+    return Reference(t, q, qd, qdd, P[0 : 2 * n : 2], V[0 : 2 * n : 2], A[0 : 2 * n : 2])
 
 
 def clik_alpha(dt: float) -> float:
@@ -179,10 +192,23 @@ def clik_alpha(dt: float) -> float:
     return min(DEFAULT_CLIK_ALPHA, 0.5 / float(dt))
 
 
-def clik_reference(arm: ArmParams, dt: float, P, V, A, *, q0=None, elbow: int | None = None,
-                   alpha: float | None = None, delta: float = 0.05, c2: float = 1.0,
-                   blend_time: float = 0.15, ramp_time: float = 0.0,
-                   escape: str = "blend", start_ramp: float = 0.0) -> Reference:
+def clik_reference(
+    arm: ArmParams,
+    dt: float,
+    P,
+    V,
+    A,
+    *,
+    q0=None,
+    elbow: int | None = None,
+    alpha: float | None = None,
+    delta: float = 0.05,
+    c2: float = 1.0,
+    blend_time: float = 0.15,
+    ramp_time: float = 0.0,
+    escape: str = "blend",
+    start_ramp: float = 0.0,
+) -> Reference:
     """Joint reference of a sampled Cartesian path by CLIK (eq. 15), RK4 at the period.
 
     The integration runs in float64 whatever JAX's default dtype (``ladrc_jax.precision``)
@@ -232,13 +258,28 @@ def clik_reference(arm: ArmParams, dt: float, P, V, A, *, q0=None, elbow: int | 
         raise InputError("c2=0 is out of range; allowed c2 != 0 (rad/s), it escapes theta2 = 0")
     out_dtype = jnp.result_type(float)
     with float64():
-        ref = _clik_float64(arm, dt, P, V, A, q0, elbow, alpha, delta, c2, blend_time,
-                            ramp_time, escape, float(start_ramp))
+        ref = _clik_float64(
+            arm,
+            dt,
+            P,
+            V,
+            A,
+            q0,
+            elbow,
+            alpha,
+            delta,
+            c2,
+            blend_time,
+            ramp_time,
+            escape,
+            float(start_ramp),
+        )
     return Reference(*(jnp.asarray(a, out_dtype) for a in ref))
 
 
-def _clik_float64(arm, dt, P, V, A, q0, elbow, alpha, delta, c2, blend_time, ramp_time,
-                  escape, start_ramp) -> Reference:
+def _clik_float64(
+    arm, dt, P, V, A, q0, elbow, alpha, delta, c2, blend_time, ramp_time, escape, start_ramp
+) -> Reference:
     """``clik_reference`` after its checks, inside the float64 context (numpy arrays)."""
     dtype = jnp.float64
     arm = jax.tree_util.tree_map(lambda f: jnp.asarray(f, dtype), arm)
@@ -249,21 +290,37 @@ def _clik_float64(arm, dt, P, V, A, q0, elbow, alpha, delta, c2, blend_time, ram
     singular = abs(float(wrap_angle(q0[1]))) <= delta
     kb = int(round(blend_time / dt)) if singular and escape == "blend" else 0
     if singular and escape == "blend" and kb < 2:
-        raise InputError(f"blend_time={blend_time} is out of range; allowed >= 2 dt = {2 * dt}"
-                         " (the start is singular)")
+        raise InputError(
+            f"blend_time={blend_time} is out of range; allowed >= 2 dt = {2 * dt}"
+            " (the start is singular)"
+        )
     blend_time = kb * dt
     if kb and start_ramp > 0:  # the first sample whose plan time sigma reaches blend_time
         sigma = np.asarray(time_warp(np.arange(n + 1) * dt, start_ramp)[0])
-        kb = int(np.argmax(sigma >= blend_time * (1 - 1e-12))) if sigma[-1] >= blend_time \
-            else n
+        kb = int(np.argmax(sigma >= blend_time * (1 - 1e-12))) if sigma[-1] >= blend_time else n
     if kb and kb < n and abs(float(wrap_angle(ik_branch(arm, P[2 * kb], elbow)[1]))) <= delta:
-        raise InputError(f"blend_time={blend_time}: the path is still within delta={delta} rad"
-                         " of the singular set when the escape ends; allowed a longer"
-                         " blend_time or a path that leaves the singular start sooner")
-    ref = _reference(arm, P, V, A, q0, jnp.asarray(dt, dtype), jnp.asarray(alpha, dtype),
-                     jnp.asarray(delta, dtype), jnp.asarray(c2, dtype),
-                     jnp.asarray(blend_time, dtype), n, kb, escape, float(ramp_time),
-                     start_ramp)
+        raise InputError(
+            f"blend_time={blend_time}: the path is still within delta={delta} rad"
+            " of the singular set when the escape ends; allowed a longer"
+            " blend_time or a path that leaves the singular start sooner"
+        )
+    ref = _reference(
+        arm,
+        P,
+        V,
+        A,
+        q0,
+        jnp.asarray(dt, dtype),
+        jnp.asarray(alpha, dtype),
+        jnp.asarray(delta, dtype),
+        jnp.asarray(c2, dtype),
+        jnp.asarray(blend_time, dtype),
+        n,
+        kb,
+        escape,
+        float(ramp_time),
+        start_ramp,
+    )
     _check_band(ref, delta, kb if escape == "blend" else None)
     return Reference(*(np.asarray(a) for a in ref))
 
@@ -277,6 +334,8 @@ def _check_band(ref: Reference, delta: float, kb: int | None) -> None:
     back = np.flatnonzero(th[kb:] <= delta)
     if back.size or not np.all(np.isfinite(np.asarray(ref.qdd))):
         k = kb + int(back[0]) if back.size else 0
-        raise InputError(f"path: the joint reference is in the singular band |theta2 - 2k pi|"
-                         f" <= delta={delta} rad at t = {float(ref.t[k]):.4f} s (or is not"
-                         " finite); allowed paths that stay clear of the singular circles")
+        raise InputError(
+            f"path: the joint reference is in the singular band |theta2 - 2k pi|"
+            f" <= delta={delta} rad at t = {float(ref.t[k]):.4f} s (or is not"
+            " finite); allowed paths that stay clear of the singular circles"
+        )

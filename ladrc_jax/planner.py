@@ -91,8 +91,13 @@ class OctagonPlan(NamedTuple):
     def vertices(self) -> np.ndarray:
         """(8, 2) octagon vertices (m), counter-clockwise from the first one."""
         ang = self.start_angle + np.arange(8) * np.pi / 4
-        return np.stack([self.center[0] + self.radius * np.cos(ang),
-                         self.center[1] + self.radius * np.sin(ang)], axis=-1)
+        return np.stack(
+            [
+                self.center[0] + self.radius * np.cos(ang),
+                self.center[1] + self.radius * np.sin(ang),
+            ],
+            axis=-1,
+        )
 
     def corner_times(self) -> np.ndarray:
         """(9,) times at which the end effector rests at a vertex (s)."""
@@ -122,9 +127,11 @@ def quintic_coefficients(t0, tf, p0, pf, v0=0.0, a0=0.0, vf=0.0, af=0.0) -> np.n
         raise InputError(f"quintic: tf={tf} is out of range; allowed tf > t0={t0}")
 
     def rows(t):
-        return [[t**k for k in range(6)],
-                [k * t ** (k - 1) if k else 0.0 for k in range(6)],
-                [k * (k - 1) * t ** (k - 2) if k > 1 else 0.0 for k in range(6)]]
+        return [
+            [t**k for k in range(6)],
+            [k * t ** (k - 1) if k else 0.0 for k in range(6)],
+            [k * (k - 1) * t ** (k - 2) if k > 1 else 0.0 for k in range(6)],
+        ]
 
     A = np.array(rows(float(t0)) + rows(float(tf)))
     b = np.array([p0, v0, a0, pf, vf, af], dtype=float)
@@ -214,18 +221,19 @@ def check_path(arm: ArmParams, plan: OctagonPlan, margin: float) -> None:
     if r_vert.max() > r_out:
         raise InputError(
             f"octagon: max radius {r_vert.max():.4f} m is out of range; allowed r <= l1 + l2 -"
-            f" margin = {r_out:.4f} m (workspace boundary, singular circle of eq. 14)")
+            f" margin = {r_out:.4f} m (workspace boundary, singular circle of eq. 14)"
+        )
     if r_edge.min() < r_in:
         raise InputError(
             f"octagon: min radius {r_edge.min():.4f} m is out of range; allowed r >= |l1 - l2| +"
-            f" margin = {r_in:.4f} m (inner singular circle of eq. 14)")
+            f" margin = {r_in:.4f} m (inner singular circle of eq. 14)"
+        )
 
 
 def check_plan(plan: OctagonPlan, dt: float) -> OctagonPlan:
     """Validate an ``OctagonPlan`` for control period ``dt`` (s); returns it unchanged."""
     check_finite("plan.center", check_shape("plan.center", plan.center, (2,)))
-    for f in ("radius", "approach_time", "segment_time", "hold_time", "start_angle",
-              "start_ramp"):
+    for f in ("radius", "approach_time", "segment_time", "hold_time", "start_angle", "start_ramp"):
         check_shape(f"plan.{f}", getattr(plan, f), ())
     check_finite("plan.start_angle", plan.start_angle)
     check_range("plan.radius", plan.radius, 0.0)
@@ -236,11 +244,19 @@ def check_plan(plan: OctagonPlan, dt: float) -> OctagonPlan:
     return plan
 
 
-def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
-                      plan: OctagonPlan = OctagonPlan(), alpha: float | None = None,
-                      delta: float = 0.05, c2: float = 1.0, margin: float = 0.02,
-                      blend_time: float = 0.15, ramp_time: float = 0.0,
-                      escape: str = "blend") -> Reference:
+def octagon_reference(
+    arm: ArmParams = ArmParams(),
+    dt: float = 1e-3,
+    *,
+    plan: OctagonPlan = OctagonPlan(),
+    alpha: float | None = None,
+    delta: float = 0.05,
+    c2: float = 1.0,
+    margin: float = 0.02,
+    blend_time: float = 0.15,
+    ramp_time: float = 0.0,
+    escape: str = "blend",
+) -> Reference:
     """The paper's planned octagon as a ``Reference`` sampled every ``dt``.
 
     Parameters
@@ -276,8 +292,22 @@ def octagon_reference(arm: ArmParams = ArmParams(), dt: float = 1e-3, *,
     coef, t0, t1 = _segment_tables(arm, plan)
     with float64():  # the path tables too: t = j dt / 2 in float32 is off by ~1e-7 s
         path = tuple(jnp.asarray(a, dtype=jnp.float64) for a in (coef, t0, t1))
-        P, V, A = (np.asarray(x) for x in path_tables(lambda t: cartesian_path(t, *path), n,
-                                                      dt, plan.start_ramp))
-    return clik_reference(arm, dt, P, V, A, q0=np.zeros(2), alpha=alpha, delta=delta,
-                          c2=c2, blend_time=blend_time, ramp_time=ramp_time, escape=escape,
-                          start_ramp=plan.start_ramp)
+        P, V, A = (
+            np.asarray(x)
+            for x in path_tables(lambda t: cartesian_path(t, *path), n, dt, plan.start_ramp)
+        )
+    return clik_reference(
+        arm,
+        dt,
+        P,
+        V,
+        A,
+        q0=np.zeros(2),
+        alpha=alpha,
+        delta=delta,
+        c2=c2,
+        blend_time=blend_time,
+        ramp_time=ramp_time,
+        escape=escape,
+        start_ramp=plan.start_ramp,
+    )

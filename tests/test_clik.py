@@ -42,8 +42,7 @@ def test_reference_acceleration_has_no_jump(ref):
     """Default plan: max |qdd_r(k+1) - qdd_r(k)| < 1 rad/s^2 per 1 ms step; the paper's
     escape as printed jumps by 40.6 rad/s^2 where theta2 leaves |theta2| <= 0.05."""
     assert np.abs(np.diff(np.asarray(ref.qdd), axis=0)).max() < 1.0
-    paper = lj.octagon_reference(ARM, dt=1e-3, escape="paper",
-                                 plan=lj.OctagonPlan(start_ramp=0.0))
+    paper = lj.octagon_reference(ARM, dt=1e-3, escape="paper", plan=lj.OctagonPlan(start_ramp=0.0))
     jump = np.abs(np.diff(np.asarray(paper.qdd), axis=0))
     assert 40.0 < jump.max() < 41.5
     k = int(np.argmax(jump.max(axis=1)))
@@ -72,9 +71,12 @@ def test_joint_references_are_derivatives_of_each_other(ref):
 def test_singular_band_is_modulo_two_pi():
     """A start at theta2 = 2 pi is as singular as theta2 = 0: same escape, 2 pi higher."""
     P, V, A = lj.planner.path_tables(
-        lambda t: lj.trajectories._circle_path(t, _approach(), 0.3, 1.0,
-                                               np.array([0.0, -0.3]), 0.1, -np.pi / 2, np.pi),
-        800, 1e-3)
+        lambda t: lj.trajectories._circle_path(
+            t, _approach(), 0.3, 1.0, np.array([0.0, -0.3]), 0.1, -np.pi / 2, np.pi
+        ),
+        800,
+        1e-3,
+    )
     for esc in ("blend", "paper"):
         r0 = lj.clik_reference(ARM, 1e-3, P, V, A, q0=np.zeros(2), escape=esc)
         r2 = lj.clik_reference(ARM, 1e-3, P, V, A, q0=np.array([0.0, 2 * np.pi]), escape=esc)
@@ -83,15 +85,23 @@ def test_singular_band_is_modulo_two_pi():
 
 
 def _approach():
-    coef = np.stack([lj.quintic_coefficients(0.0, 0.3, a, b) for a, b in ((0.0, 0.0),
-                                                                          (-0.5, -0.4))], -1)
+    coef = np.stack(
+        [lj.quintic_coefficients(0.0, 0.3, a, b) for a, b in ((0.0, 0.0), (-0.5, -0.4))], -1
+    )
     return coef[None], np.zeros(1), np.array([0.3])
 
 
-@pytest.mark.parametrize("kw,pattern", [({"dt": 0.0}, "dt=0.0"), ({"dt": -1e-3}, "dt="),
-                                        ({"alpha": -1.0}, "alpha="), ({"c2": 0.0}, "c2=0"),
-                                        ({"escape": "jump"}, "escape='jump'"),
-                                        ({"blend_time": 0.001}, "blend_time=0.001")])
+@pytest.mark.parametrize(
+    "kw,pattern",
+    [
+        ({"dt": 0.0}, "dt=0.0"),
+        ({"dt": -1e-3}, "dt="),
+        ({"alpha": -1.0}, "alpha="),
+        ({"c2": 0.0}, "c2=0"),
+        ({"escape": "jump"}, "escape='jump'"),
+        ({"blend_time": 0.001}, "blend_time=0.001"),
+    ],
+)
 def test_bad_clik_arguments(kw, pattern):
     with pytest.raises(ValueError, match=pattern):
         lj.octagon_reference(ARM, **kw)
@@ -107,8 +117,9 @@ def test_ramped_escape_starts_at_rest():
     """ramp_time > 0: the reference leaves A from rest, its derivatives stay consistent and
     it joins the inverse kinematics after the blend."""
     dt = 2e-4  # the short plan leaves A fast: a fine step keeps the difference error small
-    r = lj.octagon_reference(ARM, dt=dt, plan=SHORT_PLAN._replace(start_ramp=0.0),
-                             ramp_time=0.05, blend_time=0.15)
+    r = lj.octagon_reference(
+        ARM, dt=dt, plan=SHORT_PLAN._replace(start_ramp=0.0), ramp_time=0.05, blend_time=0.15
+    )
     q, qd, qdd = (np.asarray(a) for a in (r.q, r.qd, r.qdd))
     np.testing.assert_allclose(qd[0], 0.0, atol=1e-15)
     np.testing.assert_allclose(np.gradient(q, dt, axis=0)[1:-1], qd[1:-1], atol=1e-4)

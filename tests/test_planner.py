@@ -60,24 +60,30 @@ def test_reference_length_and_dt():
     assert all(a.shape == (r.t.shape[0], 2) for a in (r.q, r.qd, r.qdd, r.x, r.xd, r.xdd))
 
 
-@pytest.mark.parametrize("plan,pattern", [
-    (lj.OctagonPlan(center=(0.0, -0.35), radius=0.2), "max radius"),
-    (lj.OctagonPlan(center=(0.0, -0.15), radius=0.1), "min radius"),
-    (lj.OctagonPlan(radius=-0.1), "plan.radius"),
-    (lj.OctagonPlan(segment_time=0.0), "plan.segment_time"),
-])
+@pytest.mark.parametrize(
+    "plan,pattern",
+    [
+        (lj.OctagonPlan(center=(0.0, -0.35), radius=0.2), "max radius"),
+        (lj.OctagonPlan(center=(0.0, -0.15), radius=0.1), "min radius"),
+        (lj.OctagonPlan(radius=-0.1), "plan.radius"),
+        (lj.OctagonPlan(segment_time=0.0), "plan.segment_time"),
+    ],
+)
 def test_unreachable_or_singular_paths_are_refused(plan, pattern):
     with pytest.raises(ValueError, match=pattern):
         lj.octagon_reference(ARM, plan=plan)
 
 
-@pytest.mark.parametrize("plan,pattern", [
-    (lj.OctagonPlan(center=(np.nan, -0.3)), r"plan\.center=\[nan\]"),
-    (lj.OctagonPlan(center=(0.0, -0.3, 0.0)), r"plan\.center: shape \(3,\)"),
-    (lj.OctagonPlan(start_angle=np.nan), r"plan\.start_angle=nan"),
-    (lj.OctagonPlan(hold_time=np.inf), r"plan\.hold_time=inf"),
-    (lj.OctagonPlan(radius=np.inf), r"plan\.radius=inf"),
-])
+@pytest.mark.parametrize(
+    "plan,pattern",
+    [
+        (lj.OctagonPlan(center=(np.nan, -0.3)), r"plan\.center=\[nan\]"),
+        (lj.OctagonPlan(center=(0.0, -0.3, 0.0)), r"plan\.center: shape \(3,\)"),
+        (lj.OctagonPlan(start_angle=np.nan), r"plan\.start_angle=nan"),
+        (lj.OctagonPlan(hold_time=np.inf), r"plan\.hold_time=inf"),
+        (lj.OctagonPlan(radius=np.inf), r"plan\.radius=inf"),
+    ],
+)
 def test_non_finite_plans_are_refused(plan, pattern):
     with pytest.raises(lj.InputError, match=pattern):
         lj.octagon_reference(ARM, plan=plan)
@@ -91,8 +97,11 @@ def test_every_allowed_dt_plans_and_too_many_steps_are_refused_up_front():
     r = lj.octagon_reference(ARM, dt=0.05, plan=plan)  # the default CLIK gain obeys alpha dt < 1
     assert r.t.shape == (int(round(plan.duration() / 0.05)) + 1,) and clik_alpha(0.05) * 0.05 < 1
     assert np.all(np.isfinite(r.q))
-    with pytest.raises(lj.InputError, match=rf"needs 9\.625e\+09 steps; allowed at most"
-                                            rf" {MAX_STEPS:,}"):
+    with pytest.raises(
+        lj.InputError,
+        match=rf"needs 9\.625e\+09 steps; allowed at most"
+        rf" {MAX_STEPS:,}",
+    ):
         lj.octagon_reference(ARM, dt=1e-9)
 
 
@@ -135,9 +144,11 @@ def test_default_start_stays_on_the_planned_path(ref, moving_start):
     assert err.max() < 5e-5 and err[handover:].max() < 1e-7
     lag = int(round(plan.lag() / 1e-3))
     for f in ("q", "qd", "qdd"):
-        np.testing.assert_allclose(np.asarray(getattr(ref, f))[handover:],
-                                   np.asarray(getattr(moving_start, f))[handover - lag:],
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            np.asarray(getattr(ref, f))[handover:],
+            np.asarray(getattr(moving_start, f))[handover - lag :],
+            atol=1e-9,
+        )
     assert ref.t.shape[0] == moving_start.t.shape[0] + lag
 
 

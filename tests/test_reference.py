@@ -10,8 +10,9 @@ ARM = lj.ArmParams()
 
 
 def test_check_reference_names_field_shape_and_non_finite_values():
-    r = lj.octagon_reference(ARM, dt=0.01, plan=lj.OctagonPlan(approach_time=0.1,
-                                                               segment_time=0.1, hold_time=0.0))
+    r = lj.octagon_reference(
+        ARM, dt=0.01, plan=lj.OctagonPlan(approach_time=0.1, segment_time=0.1, hold_time=0.0)
+    )
     assert check_reference(r) is r
     with pytest.raises(lj.InputError, match=r"Reference\.x=\[nan\]"):
         check_reference(r._replace(x=r.x.at[3, 0].set(np.nan)))
