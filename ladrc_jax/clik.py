@@ -93,19 +93,8 @@ def _rows(P, V, A, k0: int, n: int, dt, start_ramp: float):
     """Per-step rows of ``_clik_scan`` for steps k0 .. n - 1 from half-step tables."""
     i = 2 * jnp.arange(k0, n)
     _, R, dR = time_warp(jnp.arange(2 * n + 1) * (dt / 2), start_ramp)
-    return (
-        P[i],
-        V[i],
-        A[i],
-        R[i],
-        dR[i],
-        P[i + 1],
-        V[i + 1],
-        R[i + 1],
-        P[i + 2],
-        V[i + 2],
-        R[i + 2],
-    )
+    at_k = (P[i], V[i], A[i], R[i], dR[i])
+    return (*at_k, P[i + 1], V[i + 1], R[i + 1], P[i + 2], V[i + 2], R[i + 2])
 
 
 def ik_branch(arm: ArmParams, p, elbow):

@@ -10,17 +10,8 @@ import ladrc_jax as lj
 ARM = lj.ArmParams()
 
 
-@pytest.fixture(scope="module")
-def ref():
-    return octagon_at_rest()
-
-
-@pytest.fixture(scope="module")
-def moving_start():
-    return octagon_moving_start()
-
-
-def test_clik_agrees_with_analytic_inverse_kinematics(ref):
+def test_clik_agrees_with_analytic_inverse_kinematics():
+    ref = octagon_at_rest()
     after = np.asarray(ref.t) >= 0.5  # the escape from the singular start is over by then
     q_ik = lj.inverse_kinematics(ARM, ref.x, elbow=1)
     assert np.max(np.abs(np.asarray(q_ik - ref.q)[after])) < 1e-6
@@ -29,18 +20,20 @@ def test_clik_agrees_with_analytic_inverse_kinematics(ref):
     assert err[after].max() < 1e-7
 
 
-def test_singular_start_escape(moving_start):
+def test_singular_start_escape():
     """The escape starts at the paper's rate (theta2_dot = c2, theta1_dot from the x row at A)
     and stays on the theta2 > 0 branch that c2 > 0 picks."""
-    q, qd = np.asarray(moving_start.q), np.asarray(moving_start.qd)
+    ref = octagon_moving_start()
+    q, qd = np.asarray(ref.q), np.asarray(ref.qd)
     np.testing.assert_allclose(q[0], 0.0)
     np.testing.assert_allclose(qd[0], [-ARM.l2 / (ARM.l1 + ARM.l2), 1.0], rtol=1e-12)
     assert np.all(q[1:, 1] > 0)
 
 
-def test_reference_acceleration_has_no_jump(ref):
+def test_reference_acceleration_has_no_jump():
     """Default plan: max |qdd_r(k+1) - qdd_r(k)| < 1 rad/s^2 per 1 ms step; the paper's
     escape as printed jumps by 40.6 rad/s^2 where theta2 leaves |theta2| <= 0.05."""
+    ref = octagon_at_rest()
     assert np.abs(np.diff(np.asarray(ref.qdd), axis=0)).max() < 1.0
     paper = lj.octagon_reference(ARM, dt=1e-3, escape="paper", plan=lj.OctagonPlan(start_ramp=0.0))
     jump = np.abs(np.diff(np.asarray(paper.qdd), axis=0))
@@ -49,10 +42,10 @@ def test_reference_acceleration_has_no_jump(ref):
     assert abs(paper.q[k, 1]) <= 0.05 < abs(paper.q[k + 1, 1])
 
 
-def test_blend_keeps_the_y_row_and_hands_over_to_clik(moving_start):
+def test_blend_keeps_the_y_row_and_hands_over_to_clik():
     """The reference tip leaves the path by at most 0.05 mm during the escape and follows it
     after the blend (0.15 s) as CLIK does; escape and paper agree at A."""
-    ref = moving_start
+    ref = octagon_moving_start()
     err = np.linalg.norm(np.asarray(lj.forward_kinematics(ARM, ref.q) - ref.x), axis=1)
     assert err.max() < 5e-5
     assert err[150:].max() < 1e-7
@@ -60,8 +53,9 @@ def test_blend_keeps_the_y_row_and_hands_over_to_clik(moving_start):
     assert np.abs(q_ik - np.asarray(ref.q))[150:].max() < 1e-7
 
 
-def test_joint_references_are_derivatives_of_each_other(ref):
+def test_joint_references_are_derivatives_of_each_other():
     """Finite differences of q and qd against qd and qdd, the escape included."""
+    ref = octagon_at_rest()
     dt = 1e-3
     q, qd, qdd = (np.asarray(a) for a in (ref.q, ref.qd, ref.qdd))
     np.testing.assert_allclose(np.gradient(q, dt, axis=0)[1:-1], qd[1:-1], atol=2e-4)
