@@ -1,6 +1,10 @@
 """Tests run in float64 (gradient checks against finite differences need it), with one
 persistent compilation cache for the session: the in-process tests and the command-line
-subprocesses they start (which inherit ``LADRC_JAX_CACHE``) load a program compiled once."""
+subprocesses they start (which inherit ``LADRC_JAX_CACHE``) load a program compiled once.
+
+Under pytest-xdist (``-n``) the controlling process makes the directory before it starts the
+workers; they inherit it through ``LADRC_JAX_CACHE`` and share it, and only the controller
+removes it at the end."""
 
 import os
 import shutil
@@ -12,11 +16,13 @@ from ladrc_jax.compile_cache import CACHE_ENV, enable_compilation_cache
 
 jax.config.update("jax_enable_x64", True)
 
-_CACHE = tempfile.mkdtemp(prefix="ladrc_jax_test_cache_")
+_WORKER = "PYTEST_XDIST_WORKER" in os.environ and bool(os.environ.get(CACHE_ENV))
+_CACHE = os.environ[CACHE_ENV] if _WORKER else tempfile.mkdtemp(prefix="ladrc_jax_test_cache_")
 os.environ[CACHE_ENV] = _CACHE
 os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
 enable_compilation_cache(_CACHE)
 
 
 def pytest_unconfigure(config):
-    shutil.rmtree(_CACHE, ignore_errors=True)
+    if not _WORKER:
+        shutil.rmtree(_CACHE, ignore_errors=True)
