@@ -10,15 +10,22 @@ import pytest
 
 def run(*args, cwd=None):
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
-    return subprocess.run([sys.executable, "-m", "ladrc_jax.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, env=env, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "ladrc_jax.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+        timeout=600,
+    )
 
 
 def test_simulate_json_has_metric_keys():
     import ladrc_jax as lj
 
-    r = run("simulate", "--controller", "ladrc", "--scenario", "payload", "--wc", "40", "30",
-            "--json")
+    r = run(
+        "simulate", "--controller", "ladrc", "--scenario", "payload", "--wc", "40", "30", "--json"
+    )
     assert r.returncode == 0, r.stderr
     m = json.loads(r.stdout)
     assert set(lj.METRIC_KEYS) <= set(m)
@@ -44,25 +51,37 @@ def test_simulate_reports_divergence_one_way_with_exit_3():
     assert "true" in text.stdout
 
 
-@pytest.mark.parametrize("args,name", [
-    (("simulate", "--wc", "-1", "30"), "--wc"),
-    (("simulate", "--scenario", "moon"), "--scenario"),
-    (("simulate", "--dt", "0"), "--dt"),
-    (("simulate", "--b0", "0", "55"), "--b0"),
-    (("simulate", "--controller", "pid", "--wc", "3", "3"), "--wc"),
-    (("simulate", "--payload", "-2"), "--payload"),
-    (("demo", "--integrator", "ode45"), "--integrator"),
-])
-def test_bad_arguments_exit_2_with_one_line(args, name):
-    r = run(*args)
+def test_a_bad_argument_exits_2_with_one_line_from_the_process():
+    r = run("simulate", "--wc", "-1", "30")
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and name in lines[0] and "Traceback" not in r.stderr
-
-
-def test_help_lists_commands():
+    assert len(lines) == 1 and "--wc" in lines[0] and "Traceback" not in r.stderr
     r = run("--help")
     assert r.returncode == 0 and "demo" in r.stdout and "simulate" in r.stdout
+
+
+@pytest.mark.parametrize(
+    "args,name",
+    [
+        (("simulate", "--wc", "-1", "30"), "--wc"),
+        (("simulate", "--scenario", "moon"), "--scenario"),
+        (("simulate", "--dt", "0"), "--dt"),
+        (("simulate", "--b0", "0", "55"), "--b0"),
+        (("simulate", "--controller", "pid", "--wc", "3", "3"), "--wc"),
+        (("simulate", "--payload", "-2"), "--payload"),
+        (("demo", "--integrator", "ode45"), "--integrator"),
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line(args, name, capsys):
+    # in this process (the process itself: the test above); argparse's refusals exit,
+    # the others return the status
+    from ladrc_jax.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        raise SystemExit(main(list(args)))
+    assert exc.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0] and "Traceback" not in lines[0]
 
 
 def test_demo_writes_metrics_and_figures(tmp_path):

@@ -7,6 +7,7 @@ names the field. Never a NaN metric, another exception (a raw JAX or NumPy error
 """
 
 import contextlib
+import functools
 import io
 import math
 
@@ -250,11 +251,16 @@ def test_sweep_axes(spec):
     assert np.all(np.isfinite(axis.values)) or axis.name.startswith("u_max")
 
 
-def _parse(argv):
+@functools.cache
+def _parser():
     from ladrc_jax.cli import build_parser
 
+    return build_parser()  # parsing leaves it unchanged: one for every example
+
+
+def _parse(argv):
     try:
-        return build_parser().parse_args(argv)
+        return _parser().parse_args(argv)
     except SystemExit as exc:
         assert exc.code == 2
         return None
