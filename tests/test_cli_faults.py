@@ -65,15 +65,18 @@ DAMAGE = {
 
 @pytest.mark.parametrize("kind", sorted(DAMAGE))
 def test_damaged_checkpoint_exits_2_with_the_message_and_nothing_is_overwritten(
-    tmp_path, capsys, checkpoint, kind
+    tmp_path, capsys, monkeypatch, checkpoint, kind
 ):
     ck = tmp_path / "out" / "checkpoint.npz"
     _write(ck, *checkpoint)
     DAMAGE[kind](ck, *checkpoint)
     before = {p.name: p.read_bytes() for p in ck.parent.iterdir()}
-    t0 = time.perf_counter()
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the tuning problem was built before the checkpoint was checked")
+
+    monkeypatch.setattr("tuning.tune.make_problem", no_work)  # refused before any work
     assert main(["tune", *TINY, "--resume", "--out", str(ck.parent)]) == 2
-    assert time.perf_counter() - t0 < 5  # refused before any compilation
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].endswith("; remove it or run without --resume")
     assert f"checkpoint {ck} is unusable: " in err[0]

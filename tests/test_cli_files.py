@@ -60,7 +60,8 @@ def test_simulate_with_arm_plan_and_gains_files(files):
     assert rc == 0, err
     m = json.loads(out)
     ref = lj.load_plan(d / "plan.toml", ARM, 1e-3)
-    assert ref.t.shape[0] == round((0.3 + 8 * 0.2) / 1e-3) + 1
+    lag = lj.OctagonPlan().lag()  # a plan file's octagon starts from rest (default ramp)
+    assert ref.t.shape[0] == round((0.3 + 8 * 0.2 + lag) / 1e-3) + 1
     want = lj.tracking_metrics(lj.simulate(ARM, gains, ref, lj.scenario("payload")))
     assert m["controller"] == "ladrc"
     np.testing.assert_allclose(m["rms_error_m"], want["rms_error_m"], rtol=1e-9)
