@@ -32,6 +32,10 @@ Checkpoints: with ``checkpoint=path`` the complete loop state (``tuning.run_stat
 objective, gradient, optimiser state, step scale, history) is saved atomically every ``checkpoint_every``
 iterations, at the end, and when the run is interrupted (KeyboardInterrupt, then re-raised).
 ``resume=True`` continues from it and reproduces the uninterrupted run.
+
+One module past 400 lines: the optimiser defaults, the compiled iteration, the gradient modes
+it is compiled for and their rollout accounting share one signature and one loop; the run's
+state and its checkpoint validation are in ``tuning.run_state``.
 """
 
 from __future__ import annotations

@@ -38,9 +38,13 @@ limit u_max tanh(u / u_max) with u_max = (8, 8) N m (about twice the peak torque
 1.5 kg payload needs on the tuning path), so gradients exist through the limiter.
 
 Rollouts use ``TUNING_PLAN``: the default octagon geometry with 0.5 s edges and no final hold
-(5 s, 5001 samples at 1 ms; the approach leg keeps the default 1 s because a shorter one
-makes the singular start's escape far more violent). It is about half the cost of the
-paper's 9.5 s plan and moves twice as fast, so tracking differences show more.
+(5.125 s with the default start from rest, 5126 samples at 1 ms; the approach leg keeps the
+default 1 s because a shorter one makes the singular start's escape far more violent). It is
+about half the cost of the paper's 9.5 s plan and moves twice as fast, so tracking
+differences show more.
+
+One module past 400 lines: the configuration, the scenario set, the cost and its breakdown
+are read together, and ``CustomObjective`` has to keep the same interface.
 """
 
 from __future__ import annotations
