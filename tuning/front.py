@@ -172,8 +172,10 @@ def front_figure(front: Front, title: str = "", reference: str = "Table 1 LADRC"
     for k, i in enumerate(np.nonzero(named)[0]):
         x, y = front.inv_ms[i], track[i]
         if np.isfinite(y):
-            ax.scatter([x], [y], marker=markers[k % len(markers)], s=110, zorder=5,
-                       edgecolor="k", label=f"{front.names[i]} (PM {front.pm_deg[i]:.0f}°)")
+            first = k == 0  # the reference, drawn last so a design beside it cannot hide it
+            ax.scatter([x], [y], marker=markers[k % len(markers)], s=170 if first else 110,
+                       zorder=7 if first else 5, edgecolor="k",
+                       label=f"{front.names[i]} (PM {front.pm_deg[i]:.0f}°)")
     ax.axvline(0.5, color="tab:red", lw=0.8, ls="--", label="$M_s = 2$")
     n_beat = int(np.sum(front.beats_reference & ~named))
     ax.text(0.01, 0.01, f"{n_beat} of {int((~named).sum())} random designs beat {reference}"
