@@ -29,8 +29,9 @@ same (``measure_costs`` still times both modes for ``mode="auto"``; the loop-mar
 evaluations of constrained tuning are not counted: they cost well under one rollout).
 
 Checkpoints: with ``checkpoint=path`` the complete loop state (``tuning.run_state``: theta,
-objective, gradient, optimiser state, step scale, history) is saved atomically every ``checkpoint_every``
-iterations, at the end, and when the run is interrupted (KeyboardInterrupt, then re-raised).
+objective, gradient, optimiser state, step scale, history) is saved atomically every
+``checkpoint_every`` iterations, at the end, and when the run is interrupted
+(KeyboardInterrupt, then re-raised).
 ``resume=True`` continues from it and reproduces the uninterrupted run.
 
 One module past 400 lines: the optimiser defaults, the compiled iteration, the gradient modes
@@ -75,6 +76,7 @@ MODES = ("auto", "forward", "reverse")
 AUTO_REVERSE_MARGIN = 1.25
 DEFAULT_LR = 0.05
 DEFAULT_CLIP = 1.0
+MIN_SCALE = 1e-6  # the run stops when every step scale falls below this
 
 
 def default_optimizer(lr: float = DEFAULT_LR, clip: float = DEFAULT_CLIP):
@@ -450,7 +452,7 @@ def fit(objective: Objective, init, optimizer=None, steps: int = 200, *,
         mode: str = "auto", weights: Weights | None = None, limit: Any = "auto",
         on_unstable: str = "refuse", rollouts_per_grad: float | None = None,
         checkpoint=None, checkpoint_every: int = 10, resume: bool = False,
-        callback: Callable | None = None, min_scale: float = 1e-6,
+        callback: Callable | None = None, min_scale: float = MIN_SCALE,
         meta: dict | None = None, stage: Callable | None = None) -> History:
     """Tune gains by gradient descent on ``objective`` (module docstring for the loop).
 

@@ -187,7 +187,7 @@ def tune_starts(
     ``kw`` goes to ``tuning.fit.run_members`` (checkpoint, callback, ...). Returns
     (``History`` of the best start, ``MultiStart``).
     """
-    from tuning.fit import batch_tree, history_of, run_members
+    from tuning.fit import MIN_SCALE, batch_tree, history_of, run_members
 
     thetas, projected = project_feasible(
         param, limit, spread_starts(param, param.from_gains(start), n, seed)
@@ -203,7 +203,7 @@ def tune_starts(
         "checkpoint_every": 0,
         "resume": False,
         "callback": None,
-        "min_scale": 1e-6,
+        "min_scale": MIN_SCALE,
         "meta": None,
         **kw,
     }

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ladrc_jax.errors import InputError
-from tuning.fit import History, default_optimizer, history_of, run_members
+from tuning.fit import MIN_SCALE, History, default_optimizer, history_of, run_members
 from tuning.objective import Objective, Weights
 from tuning.parameterization import check_start, default_limit, parameterization
 
@@ -86,7 +86,7 @@ def pareto_front(objective: Objective, init, scales, steps: int = 200, optimizer
     recs, mode, rpg, stop = run_members(
         objective, param, theta0, weights, optimizer, int(steps), mode=mode, limit=limit,
         rollouts_per_grad=rollouts_per_grad, checkpoint=None, checkpoint_every=0, resume=False,
-        callback=callback, min_scale=1e-6, meta=None)
+        callback=callback, min_scale=MIN_SCALE, meta=None)
     hist = history_of(param, recs, mode, rpg, stop, squeeze=False)
     final = jnp.asarray(hist.theta[-1])
     gains = jax.vmap(param.to_gains)(final)
