@@ -41,7 +41,7 @@ _ROUNDER = {8: (1.5 * 2.0**52, jnp.int64), 4: (1.5 * 2.0**23, jnp.int32)}
 
 
 @jax.custom_jvp
-def sincos(x):
+def _sincos(x):
     """(sin x, cos x) from elementwise arithmetic only (vectorises on CPU).
 
     Quadrant reduction r = x - k pi/2 (three-part Cody-Waite), then minimax polynomials on
@@ -77,8 +77,12 @@ def sincos(x):
     return jnp.where((n & 2) == 2, -sin, sin), jnp.where(((n + 1) & 2) == 2, -cos, cos)
 
 
-@sincos.defjvp
+@_sincos.defjvp
 def _sincos_jvp(primals, tangents):
     (x,), (dx,) = primals, tangents
-    s, c = sincos(x)
+    s, c = _sincos(x)
     return (s, c), (c * dx, -s * dx)
+
+
+sincos = jax.jit(_sincos)
+sincos.__doc__ = _sincos.__doc__
