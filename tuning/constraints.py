@@ -39,6 +39,7 @@ How the constraints are enforced (an interior-point method in three parts):
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -148,12 +149,7 @@ class MarginLimit(StabilityLimit):
 
     def _margins(self, gains) -> mg.Margins:
         b = jnp.asarray(self.b, jnp.result_type(float))
-
-        def at(bj, j):
-            return mg.joint_margins(gains, j, bj, self.dt, self.eso, self.plant)
-
-        per = [jax.vmap(lambda bj, j=j: at(bj, j))(b[:, j]) for j in range(2)]
-        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs, -1), *per)  # (m, 2)
+        return _points_margins(gains, b, self.dt, self.eso, self.plant)
 
     def values_and_slack(self, gains):
         """({name: (2,) worst value}, {name: (2,) slack}, (2,) stable, (2,) spectral radius)."""
@@ -228,6 +224,15 @@ class MarginLimit(StabilityLimit):
         from ladrc_jax.params import as_arrays
 
         return float(self._barrier_of(_report_jit(self, as_arrays(gains))[1]))
+
+
+@partial(jax.jit, static_argnames=("dt", "eso", "plant"))
+def _points_margins(gains, b, dt, eso, plant) -> mg.Margins:
+    def at(bj, j):
+        return mg.joint_margins(gains, j, bj, dt, eso, plant)
+
+    per = [jax.vmap(lambda bj, j=j: at(bj, j))(b[:, j]) for j in range(2)]
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs, -1), *per)  # (m, 2)
 
 
 # MarginLimit hashes by identity (eq=False) and carries arrays: a static jit argument
