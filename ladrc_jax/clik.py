@@ -40,6 +40,7 @@ DEFAULT_CLIK_ALPHA = 50.0  # CLIK error gain of eq. (15) (1/s)
 ESCAPES = ("blend", "paper")
 
 
+@jax.jit
 def wrap_angle(a):
     """a - 2 k pi, the signed distance (rad) from the nearest multiple of 2 pi."""
     return a - 2 * jnp.pi * jnp.round(a / (2 * jnp.pi))
@@ -97,6 +98,7 @@ def _rows(P, V, A, k0: int, n: int, dt, start_ramp: float):
     return (*at_k, P[i + 1], V[i + 1], R[i + 1], P[i + 2], V[i + 2], R[i + 2])
 
 
+@jax.jit
 def ik_branch(arm: ArmParams, p, elbow):
     """Analytic inverse kinematics with cos(theta2) clipped to [-1, 1] (round-off at the
     workspace boundary); ``elbow`` = +1 / -1 for the theta2 >= 0 / <= 0 branch."""

@@ -16,8 +16,10 @@ The reference type and the CLIK and time-warp names are re-exported here (``Refe
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -35,6 +37,7 @@ from ladrc_jax.params import ArmParams, check_arm, check_finite, check_range, ch
 from ladrc_jax.precision import float64
 from ladrc_jax.reference import Reference, check_reference
 from ladrc_jax.time_warp import chain_rule, septic_step, time_warp, warp_lag
+from ladrc_jax.value_cache import cached
 
 __all__ = [
     "DEFAULT_CLIK_ALPHA",
@@ -203,6 +206,12 @@ def path_tables(fn, n: int, dt: float, start_ramp: float = 0.0):
     return chain_rule(p, v, a, s, ds, d2s)
 
 
+@partial(jax.jit, static_argnums=(3, 4, 5))
+def _octagon_tables(coef, t0, t1, n: int, dt: float, start_ramp: float):
+    """``path_tables`` of the piecewise-quintic path (one compiled program per length)."""
+    return path_tables(lambda t: cartesian_path(t, coef, t0, t1), n, dt, start_ramp)
+
+
 def check_path(arm: ArmParams, plan: OctagonPlan, margin: float) -> None:
     """Refuse a path that leaves the workspace or nears the singular circles of eq. (14).
 
@@ -281,21 +290,25 @@ def octagon_reference(
     Returns
     -------
     Reference with n = round(duration / dt) + 1 samples (at most ``limits.MAX_STEPS``),
-    planned in float64 (``clik_reference``).
+    planned in float64 (``clik_reference``); read back from ``ladrc_jax.value_cache`` when
+    that is on and an earlier process planned the same.
     """
     check_arm(arm)
     check_range("dt", dt, 0.0, 0.05)  # alpha, delta, c2: checked by clik_reference
     check_range("margin", margin, 0.0, lo_open=False)
     check_plan(plan, dt)
     check_path(arm, plan, margin)
+    inputs = (arm, float(dt), plan, alpha, delta, c2, margin, blend_time, ramp_time, escape)
+    return cached("octagon_reference", inputs, lambda: _plan_reference(*inputs), Reference)
+
+
+def _plan_reference(arm, dt, plan, alpha, delta, c2, margin, blend_time, ramp_time, escape):
+    """``octagon_reference`` after its checks."""
     n = steps_for(plan.duration(), dt)
     coef, t0, t1 = _segment_tables(arm, plan)
     with float64():  # the path tables too: t = j dt / 2 in float32 is off by ~1e-7 s
         path = tuple(jnp.asarray(a, dtype=jnp.float64) for a in (coef, t0, t1))
-        P, V, A = (
-            np.asarray(x)
-            for x in path_tables(lambda t: cartesian_path(t, *path), n, dt, plan.start_ramp)
-        )
+        P, V, A = (np.asarray(x) for x in _octagon_tables(*path, n, dt, float(plan.start_ramp)))
     return clik_reference(
         arm,
         dt,

@@ -10,6 +10,9 @@ acceleration on the same path, and the rest of the plan runs start_ramp / 2 late
 
 from __future__ import annotations
 
+from functools import partial
+
+import jax
 import jax.numpy as jnp
 
 from ladrc_jax.params import check_range
@@ -30,6 +33,7 @@ def septic_step_derivatives(u):
     return septic_step(u), dS, d2S
 
 
+@partial(jax.jit, static_argnums=1)  # one program in eager planning, not a dozen dispatches
 def _ramp(t, T):
     """E(t) = integral of S(s / T) ds from 0 to t (``septic_step``), and E', E'':
     a displacement whose rate rises from 0 to 1 over [0, T] with continuous jerk."""
