@@ -14,6 +14,10 @@ Policy:
 - Importing the library writes nothing: call ``enable_compilation_cache()`` to use the cache
   from Python.
 
+The command line also keeps the results of deterministic setup steps (the plan's reference,
+the feasible start) in its subdirectory ``values`` (``ladrc_jax.value_cache``); the same
+opt-out turns it off.
+
 The directory grows with every distinct program (a few hundred kB to a few MB each); it can
 be deleted at any time.
 """
@@ -26,6 +30,7 @@ from pathlib import Path
 __all__ = [
     "CACHE_ENV",
     "MIN_COMPILE_TIME_S",
+    "VALUES_SUBDIR",
     "default_cache_dir",
     "enable_compilation_cache",
     "cli_compilation_cache",
@@ -33,6 +38,7 @@ __all__ = [
 
 CACHE_ENV = "LADRC_JAX_CACHE"
 MIN_COMPILE_TIME_S = 0.1  # programs that compile faster are not written
+VALUES_SUBDIR = "values"  # ladrc_jax.value_cache's directory inside the cache directory
 
 
 def default_cache_dir(environ=None) -> Path:
@@ -63,16 +69,28 @@ def enable_compilation_cache(path=None, min_compile_time_s: float = MIN_COMPILE_
 
 
 def cli_compilation_cache(environ=None) -> Path | None:
-    """The command line's choice (module docstring): the directory in use, or None (off)."""
+    """The command line's choice (module docstring): the directory in use, or None (off).
+
+    The value cache of setup results (``ladrc_jax.value_cache``) follows it, in the
+    subdirectory ``values``."""
+    from ladrc_jax.value_cache import disable_value_cache, enable_value_cache
+
     environ = os.environ if environ is None else environ
     setting = environ.get(CACHE_ENV, "").strip()
+    path = None
     if setting == "0":
-        return None
-    if setting:
-        return enable_compilation_cache(setting)
-    if environ.get("JAX_COMPILATION_CACHE_DIR"):
-        return enable_compilation_cache(environ["JAX_COMPILATION_CACHE_DIR"])
+        pass
+    elif setting:
+        path = enable_compilation_cache(setting)
+    elif environ.get("JAX_COMPILATION_CACHE_DIR"):
+        path = enable_compilation_cache(environ["JAX_COMPILATION_CACHE_DIR"])
+    else:
+        try:
+            path = enable_compilation_cache(default_cache_dir(environ))
+        except OSError:  # an unwritable home: run without the cache
+            path = None
     try:
-        return enable_compilation_cache(default_cache_dir(environ))
-    except OSError:  # an unwritable home: run without the cache
-        return None
+        enable_value_cache(path / VALUES_SUBDIR) if path is not None else disable_value_cache()
+    except OSError:
+        disable_value_cache()
+    return path

@@ -4,14 +4,13 @@ the one padded, chunked map that every batch evaluation uses.
 ``memoised(tag, inputs, build)`` returns ``build()``, computed once per distinct value of
 ``inputs``: two objectives built alike share their compiled programs, and an object that is
 garbage-collected and replaced at the same address cannot be mistaken for its predecessor.
-Values are digested by ``value_key`` (arrays by dtype, shape and bytes; dataclasses and
-NamedTuples field by field); opaque callables, which have no value, count by identity and
-are kept alive with the entry.
+Values are digested by ``value_key`` (``ladrc_jax.value_cache``; arrays by dtype, shape
+and bytes; dataclasses and NamedTuples field by field); opaque callables, which have no
+value, count by identity and are kept alive with the entry.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 from typing import Any, Callable
 
@@ -19,57 +18,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladrc_jax.value_cache import feed_value, value_key
+
 __all__ = ["value_key", "memoised", "clear", "chunked_map", "MAX_ENTRIES"]
 
 MAX_ENTRIES = 16
 _ENTRIES: dict = {}
 
 
-def _feed(h, x, alive: list) -> None:
-    if x is None or isinstance(x, (bool, int, float, str, bytes, complex)):
-        h.update(f"{type(x).__name__}:{x!r};".encode())
-    elif isinstance(x, (np.ndarray, np.generic, jax.Array)):
-        if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
-            x = jax.random.key_data(x)  # typed PRNG keys have no numpy form
-        a = np.asarray(x)
-        h.update(f"array{a.dtype}{a.shape};".encode())
-        h.update(np.ascontiguousarray(a).tobytes())
-    elif dataclasses.is_dataclass(x) and not isinstance(x, type):
-        h.update(f"{type(x).__qualname__}(".encode())
-        for f in dataclasses.fields(x):
-            h.update(f"{f.name}=".encode())
-            _feed(h, getattr(x, f.name), alive)
-        h.update(b")")
-    elif isinstance(x, (tuple, list)):
-        h.update(f"{type(x).__qualname__}[".encode())
-        for v in x:
-            _feed(h, v, alive)
-        h.update(b"]")
-    elif isinstance(x, dict):
-        h.update(b"{")
-        for k in sorted(x, key=repr):
-            _feed(h, k, alive)
-            _feed(h, x[k], alive)
-        h.update(b"}")
-    elif isinstance(x, jax.sharding.Sharding):  # hashable values with a descriptive repr
-        h.update(f"{type(x).__qualname__}:{x!r};".encode())
-    else:  # a function or another object without a value: its identity, kept alive
-        alive.append(x)
-        h.update(f"{type(x).__qualname__}@{id(x)};".encode())
-
-
-def value_key(x) -> str:
-    """A digest of the value of ``x`` (nested dataclasses, tuples, dicts, arrays, scalars)."""
-    h = hashlib.sha1()
-    _feed(h, x, [])
-    return h.hexdigest()
-
-
 def memoised(tag: str, inputs: Any, build: Callable[[], Any]):
     """``build()``, computed once per ``(tag, value of inputs)`` (at most ``MAX_ENTRIES``
     kept; the table is emptied when full)."""
     h, alive = hashlib.sha1(), []
-    _feed(h, (tag, inputs), alive)
+    feed_value(h, (tag, inputs), alive)
     key = h.hexdigest()
     if key not in _ENTRIES:
         if len(_ENTRIES) >= MAX_ENTRIES:

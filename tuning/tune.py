@@ -13,6 +13,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ladrc_jax.errors import InputError
+from ladrc_jax.value_cache import cached
 from tuning.cache import memoised
 
 __all__ = [
@@ -91,7 +92,8 @@ def feasible_start(
 ) -> Start:
     """The parameterisation and limit of ``kind`` ("ladrc" / "pid") and ``gains`` moved into
     the stability region / feasible set (``tuning.parameterization.check_start``); kept in
-    ``problem.cache`` by (kind, source, on_unstable). Raises ``ConstraintError`` or
+    ``problem.cache`` by (kind, source, on_unstable), and on disk by the values of the
+    limit and the gains (``ladrc_jax.value_cache``, when on). Raises ``ConstraintError`` or
     ``InputError`` when no feasible start is found."""
     from tuning.parameterization import check_start, default_limit, parameterization
 
@@ -99,7 +101,10 @@ def feasible_start(
     if key not in problem.cache:
         param = parameterization(gains)
         limit = default_limit(problem.objective, kind)
-        problem.cache[key] = Start(param, limit, check_start(param, limit, gains, on_unstable))
+        inputs = (kind, param, limit, gains, on_unstable)
+        moved = cached("feasible_start", inputs,
+                       lambda: check_start(param, limit, gains, on_unstable), type(gains))
+        problem.cache[key] = Start(param, limit, moved)
     return problem.cache[key]
 
 

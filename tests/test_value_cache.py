@@ -1,0 +1,128 @@
+"""The disk cache of setup results: read back bit-identical, keyed by value, never a
+half-written or foreign file, off unless turned on."""
+
+import os
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ladrc_jax as lj
+from ladrc_jax import compile_cache as cc
+from ladrc_jax import value_cache as vc
+
+
+class Pair(NamedTuple):
+    a: object
+    b: object
+
+
+@pytest.fixture
+def cache(tmp_path):
+    before = vc.value_cache_dir()
+    yield vc.enable_value_cache(tmp_path / "values")
+    if before is None:
+        vc.disable_value_cache()
+    else:
+        vc.enable_value_cache(before)
+
+
+def _counting(value):
+    calls = []
+
+    def build():
+        calls.append(1)
+        return value
+
+    return build, calls
+
+
+def test_off_builds_every_time():
+    vc.disable_value_cache()
+    build, calls = _counting(Pair(jnp.ones(2), jnp.zeros(3)))
+    vc.cached("t", (1.0,), build, Pair)
+    vc.cached("t", (1.0,), build, Pair)
+    assert len(calls) == 2
+
+
+def test_second_call_reads_the_file_bit_identical(cache):
+    value = Pair(jnp.asarray([1.0, np.pi, -1e-300]), jnp.arange(3, dtype=jnp.int32))
+    build, calls = _counting(value)
+    first = vc.cached("t", ("x", np.arange(4.0)), build, Pair)
+    second = vc.cached("t", ("x", np.arange(4.0)), build, Pair)
+    assert len(calls) == 1 and len(list(cache.glob("t-*.npz"))) == 1
+    assert type(second) is Pair
+    for f in Pair._fields:
+        x, y = np.asarray(getattr(first, f)), np.asarray(getattr(second, f))
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes()
+    # another value of the inputs is another entry
+    vc.cached("t", ("x", np.arange(4.0) + 1e-12), build, Pair)
+    assert len(calls) == 2 and len(list(cache.glob("t-*.npz"))) == 2
+
+
+def test_a_damaged_file_is_rebuilt_and_replaced(cache):
+    build, calls = _counting(Pair(jnp.ones(2), jnp.ones(2)))
+    vc.cached("t", (3,), build, Pair)
+    (path,) = cache.glob("t-*.npz")
+    path.write_bytes(b"not an npz")
+    again = vc.cached("t", (3,), build, Pair)
+    assert len(calls) == 2 and np.array_equal(again.a, [1.0, 1.0])
+    assert vc.cached("t", (3,), build, Pair) is not None and len(calls) == 2  # replaced
+
+
+def test_a_file_of_another_kind_is_not_read(cache):
+    class Other(NamedTuple):
+        a: object
+
+    vc.cached("t", (4,), lambda: Other(jnp.ones(1)), Other)
+    build, calls = _counting(Pair(jnp.ones(1), jnp.ones(1)))
+    assert type(vc.cached("t", (4,), build, Pair)) is Pair and calls == [1]
+
+
+def test_inputs_without_a_value_and_failed_builds_store_nothing(cache):
+    build, calls = _counting(Pair(jnp.ones(1), jnp.ones(1)))
+    vc.cached("t", (lambda x: x,), build, Pair)  # a function's identity differs per process
+    assert not any(cache.iterdir())
+
+    def fails():
+        raise ValueError("no")
+
+    with pytest.raises(ValueError):
+        vc.cached("t", (5,), fails, Pair)
+    assert not any(cache.iterdir())  # no file, no temporary left
+
+
+def test_the_library_source_is_part_of_the_key(cache, monkeypatch):
+    build, calls = _counting(Pair(jnp.ones(1), jnp.ones(1)))
+    vc.cached("t", (6,), build, Pair)
+    monkeypatch.setitem(vc._STATE, "source", "an edited library")
+    vc.cached("t", (6,), build, Pair)
+    assert len(calls) == 2
+
+
+def test_the_reference_read_back_is_the_planned_one(cache):
+    plan = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
+    vc.disable_value_cache()
+    planned = lj.octagon_reference(plan=plan)
+    vc.enable_value_cache(cache)
+    lj.octagon_reference(plan=plan)
+    assert len(list(cache.glob("octagon_reference-*.npz"))) == 1
+    read = lj.octagon_reference(plan=plan)
+    for f in planned._fields:
+        assert np.asarray(getattr(read, f)).tobytes() == np.asarray(getattr(planned, f)).tobytes()
+
+
+def test_the_command_line_turns_it_on_and_off_with_the_compilation_cache():
+    before = vc.value_cache_dir()
+    session = {cc.CACHE_ENV: os.environ[cc.CACHE_ENV]}  # the compilation cache in use already
+    try:
+        path = cc.cli_compilation_cache(session)
+        assert vc.value_cache_dir() == path / cc.VALUES_SUBDIR and path.is_dir()
+        assert cc.cli_compilation_cache({cc.CACHE_ENV: "0"}) is None
+        assert vc.value_cache_dir() is None
+    finally:
+        if before is None:
+            vc.disable_value_cache()
+        else:
+            vc.enable_value_cache(before)
