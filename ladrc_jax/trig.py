@@ -84,5 +84,6 @@ def _sincos_jvp(primals, tangents):
     return (s, c), (c * dx, -s * dx)
 
 
+# Jitted so that its traced program is cached by argument type: the JVP and batching passes of a
+# rollout scan then reuse it at each of its calls instead of tracing the custom rule again.
 sincos = jax.jit(_sincos)
-sincos.__doc__ = _sincos.__doc__

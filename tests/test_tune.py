@@ -1,10 +1,9 @@
 """The steps of a tuning run (``tuning.tune``): the feasible start is kept on disk."""
 
 import numpy as np
+from helpers import TUNING_SHORT_PLAN
 
 import ladrc_jax as lj
-import tuning
-from helpers import TUNING_SHORT_PLAN
 from ladrc_jax import value_cache as vc
 from tuning import tune as tn
 from tuning.constraints import Constraints

@@ -228,6 +228,10 @@ class MarginLimit(StabilityLimit):
 
 @partial(jax.jit, static_argnames=("dt", "eso", "plant"))
 def _points_margins(gains, b, dt, eso, plant) -> mg.Margins:
+    """``Margins`` at the envelope points ``b`` (m, 2), fields (m, 2). Jitted so that the
+    objective's barrier, the feasibility index and the report trace it once per process; dt,
+    eso and plant are static, so its constants are folded as they were inline."""
+
     def at(bj, j):
         return mg.joint_margins(gains, j, bj, dt, eso, plant)
 
