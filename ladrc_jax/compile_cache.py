@@ -75,22 +75,23 @@ def cli_compilation_cache(environ=None) -> Path | None:
     subdirectory ``values``."""
     from ladrc_jax.value_cache import disable_value_cache, enable_value_cache
 
-    environ = os.environ if environ is None else environ
-    setting = environ.get(CACHE_ENV, "").strip()
-    path = None
-    if setting == "0":
-        pass
-    elif setting:
-        path = enable_compilation_cache(setting)
-    elif environ.get("JAX_COMPILATION_CACHE_DIR"):
-        path = enable_compilation_cache(environ["JAX_COMPILATION_CACHE_DIR"])
-    else:
-        try:
-            path = enable_compilation_cache(default_cache_dir(environ))
-        except OSError:  # an unwritable home: run without the cache
-            path = None
+    path = _cli_cache_dir(os.environ if environ is None else environ)
     try:
         enable_value_cache(path / VALUES_SUBDIR) if path is not None else disable_value_cache()
     except OSError:
         disable_value_cache()
     return path
+
+
+def _cli_cache_dir(environ) -> Path | None:
+    setting = environ.get(CACHE_ENV, "").strip()
+    if setting == "0":
+        return None
+    if setting:
+        return enable_compilation_cache(setting)
+    if environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return enable_compilation_cache(environ["JAX_COMPILATION_CACHE_DIR"])
+    try:
+        return enable_compilation_cache(default_cache_dir(environ))
+    except OSError:  # an unwritable home: run without the cache
+        return None

@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["feed_value", "value_key", "enable_value_cache", "disable_value_cache",
+__all__ = ["feed_value", "digest", "value_key", "enable_value_cache", "disable_value_cache",
            "value_cache_dir", "cached", "source_digest"]
 
 _STATE: dict = {"dir": None, "source": None}
@@ -106,20 +106,25 @@ def feed_value(h, x, alive: list) -> None:
         h.update(f"{type(x).__qualname__}@{id(x)};".encode())
 
 
+def digest(x) -> tuple[str, list]:
+    """(SHA-1 hex digest of the value of ``x``, the objects without a value that it counted
+    by identity: keep them alive while the digest is in use)."""
+    h, alive = hashlib.sha1(), []
+    feed_value(h, x, alive)
+    return h.hexdigest(), alive
+
+
 def value_key(x) -> str:
     """A digest of the value of ``x`` (nested dataclasses, tuples, dicts, arrays, scalars)."""
-    h = hashlib.sha1()
-    feed_value(h, x, [])
-    return h.hexdigest()
+    return digest(x)[0]
 
 
 def _key(tag: str, inputs) -> str | None:
     """The file key of ``inputs``, or None when they hold an object without a value (a
     function): its identity differs between processes, so no file could be found again."""
-    h, alive = hashlib.sha1(), []
-    feed_value(h, (tag, inputs, source_digest(), jax.__version__,
-                   str(jnp.result_type(float))), alive)
-    return None if alive else h.hexdigest()
+    key, alive = digest((tag, inputs, source_digest(), jax.__version__,
+                         str(jnp.result_type(float))))
+    return None if alive else key
 
 
 def _load(path: Path, kind):
@@ -152,10 +157,9 @@ def cached(tag: str, inputs, build: Callable, kind):
     if key is None:
         return build()
     path = directory / f"{tag}-{key}.npz"
-    if path.exists():
-        value = _load(path, kind)
-        if value is not None:
-            return value
+    value = _load(path, kind)  # None when missing, damaged or of another kind
+    if value is not None:
+        return value
     value = build()
     if not isinstance(value, kind):
         raise TypeError(f"cached({tag!r}): build() returned {type(value).__name__}, not"

@@ -11,14 +11,13 @@ value, count by identity and are kept alive with the entry.
 
 from __future__ import annotations
 
-import hashlib
 from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ladrc_jax.value_cache import feed_value, value_key
+from ladrc_jax.value_cache import digest, value_key
 
 __all__ = ["value_key", "memoised", "clear", "chunked_map", "MAX_ENTRIES"]
 
@@ -29,9 +28,7 @@ _ENTRIES: dict = {}
 def memoised(tag: str, inputs: Any, build: Callable[[], Any]):
     """``build()``, computed once per ``(tag, value of inputs)`` (at most ``MAX_ENTRIES``
     kept; the table is emptied when full)."""
-    h, alive = hashlib.sha1(), []
-    feed_value(h, (tag, inputs), alive)
-    key = h.hexdigest()
+    key, alive = digest((tag, inputs))
     if key not in _ENTRIES:
         if len(_ENTRIES) >= MAX_ENTRIES:
             _ENTRIES.clear()
