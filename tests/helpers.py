@@ -6,6 +6,7 @@ the observer's steady window of the theorems) for sweeps. ``nominal_run``: one r
 ``SHORT_PLAN``, shared by the modules that check a run. ``octagon_at_rest`` and
 ``octagon_moving_start``: the default octagon at 1 ms with and without its start from rest,
 planned once per session. ``warp_by_quadrature``: the start ramp integrated numerically.
+``synthetic_sweep``: a sweep result with known values, for the analysis, file and figure tests.
 """
 
 import functools
@@ -50,3 +51,39 @@ def warp_by_quadrature(t, T):
     inside = t < T
     sigma = np.where(inside, np.interp(np.minimum(t, T), s * T, area), t - T + area[-1])
     return sigma, np.where(inside, np.interp(np.minimum(t, T) / T, s, rate), 1.0)
+
+
+def synthetic_sweep(coords, attrs=None, **data):
+    """A ``tuning.sweep_io.SweepResult`` on the grid ``coords`` ({axis: values}) with known
+    values: observer errors ``C / wo^(3 - i)`` under a bound twice as large, tracking errors
+    ``1 / wc`` under ``2 / wc``, the linear spectral radius crossing 1 at wo = 1000 rad/s (the
+    points beyond it diverged); fields in ``data`` replace these, the others are zero."""
+    from tuning.sweep_io import FIELDS, SweepResult, field_shape
+
+    dims = tuple(coords)
+    mesh = np.meshgrid(*[np.asarray(coords[d], float) for d in dims], indexing="ij")
+    grid = dict(zip(dims, mesh, strict=True))
+    shape = mesh[0].shape
+    wo = grid.get("wo", np.full(shape, 300.0))
+    wc = grid.get("wc", np.full(shape, 20.0))
+    two = np.stack([wo, wo], axis=-1)
+    i = np.arange(3)
+    obs = 1e3 * two[..., None] ** -(3.0 - i)
+    rho = np.stack([wo / 1000.0] * 2, axis=-1)
+    out = {k: np.zeros(shape + field_shape(k)) for k in FIELDS}
+    out.update(
+        wo_eff=two, wc_eff=np.stack([wc, wc], axis=-1),
+        b0_eff=np.broadcast_to([20.0, 55.0], shape + (2,)).copy(),
+        b_range=np.broadcast_to([[19.0, 21.0], [50.0, 60.0]], shape + (2, 2)).copy(),
+        obs_err_max=obs, sigma=2 * obs, sigma_apriori=2 * obs,
+        track_err_max=np.broadcast_to((1 / wc)[..., None, None], shape + (2, 2)).copy(),
+        rho_linear=rho, rho_loop=np.max(rho, axis=-1), diverged=(wo >= 1000.0).astype(float),
+        rms_error_m=np.where(wo >= 1000.0, np.inf, 1e-2 / wc + 1.0 / wo),
+        max_error_m=np.where(wo >= 1000.0, np.inf, 3e-2 / wc),
+    )
+    out["lambda_steady"] = out["lambda_paper"] = 2 * out["track_err_max"]
+    out.update({k: np.asarray(v, float) for k, v in data.items()})
+    base = {"eso": "zoh", "dtype": "float64", "dt": 1e-3, "scenario": "nominal",
+            "steady_start": 1.0, "noise_std": [0.0, 0.0], "u_max": [None, None]}
+    return SweepResult(dims, {d: np.asarray(coords[d], float) for d in dims}, out,
+                       dict(FIELDS), {**base, **(attrs or {})})

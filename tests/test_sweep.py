@@ -1,4 +1,5 @@
-"""Tests of tuning.sweep: axes, per-point statistics, theorem checks, sharding, files."""
+"""Tests of tuning.sweep: per-point statistics, theorem checks, sharding and its cache (axes,
+analysis, files and figures have their own test modules)."""
 
 import os
 import subprocess
@@ -15,48 +16,6 @@ from tuning import sweep as sw
 
 # approach at the default 1 s: a faster approach makes the singular start violent
 KW = dict(plan=SHORT, chunk_size=64, progress=False)
-
-
-# ---------------------------------------------------------------- axes
-
-
-def test_parse_axis_spacing_and_lists():
-    a = sw.parse_axis("wo=50:1500:5")
-    np.testing.assert_allclose(a.values, np.geomspace(50, 1500, 5))
-    assert sw.parse_axis("payload=0:1.5:4").values.tolist() == [0.0, 0.5, 1.0, 1.5]
-    np.testing.assert_allclose(sw.parse_axis("wo=lin:100:300:3").values, [100, 200, 300])
-    assert sw.parse_axis("dt=0.0005,0.001").values.tolist() == [0.0005, 0.001]
-
-
-@pytest.mark.parametrize("spec, match", [("w=1:2:3", "name"), ("wo=1:2:x", "N="),
-                                         ("wo=-1:2:3", "log"), ("wo", "NAME="),
-                                         ("wc=0,1", "range"), ("dt=0.1", "range"),
-                                         ("wo=a,b", "numbers")])
-def test_parse_axis_errors(spec, match):
-    with pytest.raises(ValueError, match=match):
-        sw.parse_axis(spec)
-
-
-def test_axis_conflicts():
-    with pytest.raises(ValueError, match="together"):
-        sw.sweep({"wo": [100.0], "wo1": [100.0]}, **KW)
-    with pytest.raises(ValueError, match="one length"):
-        sw.sweep({"wo": [100.0, 200.0], "wc": [10.0]}, mode="list", **KW)
-
-
-def test_apply_point_tied_per_joint_and_ratios():
-    import jax.numpy as jnp
-
-    lad, _ = lj.paper_gains("simulation")
-    arm, s = lj.ArmParams(), lj.scenario("nominal")
-    g, s2 = sw.apply_point(arm, lad, s, {"wc1": jnp.asarray(7.0), "wo_wc": jnp.asarray(4.0),
-                                        "payload": jnp.asarray(0.5),
-                                        "b0_ratio2": jnp.asarray(2.0)})
-    assert np.asarray(g.wc).tolist() == [7.0, 30.0]
-    np.testing.assert_allclose(g.wo, [28.0, 120.0])
-    b = th.true_input_gains(lj.plant_arm(arm, s2), (np.pi / 2,))[0]
-    np.testing.assert_allclose(g.b0, [20.0, 2 * float(b[1])])
-    assert float(s2.payload) == 0.5
 
 
 # ---------------------------------------------------------------- per-point statistics
@@ -178,73 +137,6 @@ def test_stability_prediction_matches_divergence_away_from_boundary():
         np.testing.assert_array_equal(res.data["rho_linear"].max(-1) >= 1, want)
         np.testing.assert_array_equal(res.data["diverged"] > 0.5, want)
         np.testing.assert_array_equal(res.data["rho_loop"] >= 1, want)
-
-
-# ---------------------------------------------------------------- analysis helpers
-
-
-def _synthetic(rms, sat=None, wo=None, wc=None, eso="zoh"):
-    n = np.shape(rms)
-    two = n + (2,)
-    data = {k: np.zeros(n + sw.field_shape(k)) for k in sw.FIELDS}
-    data["rms_error_m"] = np.asarray(rms, float)
-    data["sat_fraction"] = np.zeros(two) if sat is None else np.asarray(sat, float)
-    data["wo_eff"] = np.full(two, 500.0) if wo is None else wo
-    data["wc_eff"] = np.full(two, 20.0) if wc is None else wc
-    data["b0_eff"] = np.full(two, 1.0)
-    data["b_range"] = np.ones(n + (2, 2))
-    data["rho_linear"] = np.full(two, 0.98)
-    return sw.SweepResult(("a",), {"a": np.arange(n[0])}, data, dict(sw.FIELDS),
-                          {"eso": eso, "dtype": "float64", "dt": 1e-3})
-
-
-def test_attribute_causes():
-    sat = np.zeros((4, 2))
-    sat[2] = 0.1
-    r = _synthetic([3.0, 2.0, 2.5, 1.0], sat=sat)
-    a = sw.attribute(r, 0)
-    assert a["fails"].tolist() == [False, True, False]
-    assert a["cause"].tolist() == ["", "saturation", ""]
-    slow = _synthetic([3.0, 4.0], wo=np.full((2, 2), 50.0), wc=np.full((2, 2), 20.0))
-    assert sw.attribute(slow, 0)["counts"] == {"observer too slow": 1}
-    assert sw.attribute(_synthetic([3.0, 4.0], eso="euler"), 0)["counts"] == {
-        "Euler discretisation": 1}
-    assert sw.attribute(_synthetic([3.0, 4.0]), 0)["counts"] == {"unexplained": 1}
-    fast = _synthetic([3.0, 4.0], wo=np.full((2, 2), 1500.0), wc=np.full((2, 2), 20.0))
-    assert sw.attribute(fast, 0)["counts"] == {"sampling (wo T > 1)": 1}
-    edge = _synthetic([3.0, 4.0])
-    edge.data["rho_linear"][:] = 0.9999  # decays at 1e-4 per step, designed 2e-2
-    assert sw.attribute(edge, 0)["counts"] == {"near stability boundary": 1}
-
-
-def test_boundary_agreement_excludes_adjacent_cells():
-    pred = np.zeros((6, 6), bool)
-    pred[:, 3:] = True
-    div = pred.copy()
-    div[:, 2] = True  # disagreement only next to the boundary
-    div[0, 0] = True  # one genuine disagreement
-    ba = sw.boundary_agreement(pred, div)
-    assert ba["n_cells"] == 24 and ba["agreement"] == pytest.approx(23 / 24)
-    assert ba["adjacent"][:, 2:4].all() and not ba["adjacent"][:, [0, 1, 4, 5]].any()
-
-
-# ---------------------------------------------------------------- files
-
-
-def test_npz_csv_round_trip(two_points, tmp_path):
-    p = sw.save_npz(two_points, tmp_path / "r.npz")
-    back = sw.load_npz(p)
-    assert back.dims == ("point",) and back.attrs["eso"] == "zoh"
-    for k, v in two_points.data.items():
-        np.testing.assert_array_equal(back.data[k], v)
-    sw.save_csv(two_points, tmp_path / "r.csv")
-    lines = (tmp_path / "r.csv").read_text().splitlines()
-    head = lines[0].split(",")
-    assert len(lines) == 3 and head[:2] == ["wo", "wc"] and "obs_err_max_j2_i3" in head
-    row = dict(zip(head, lines[2].split(","), strict=True))
-    assert float(row["wo"]) == 600.0
-    assert float(row["sigma_j1_i2"]) == pytest.approx(two_points.data["sigma"][1, 0, 1])
-    assert sorted(os.listdir(tmp_path)) == ["r.csv", "r.npz"]  # no temporary files left
 
 
 def test_grid_shape_and_points(regime_grid):
