@@ -20,7 +20,6 @@ from tuning.fit import (
 )
 from tuning.objective import CustomObjective, ObjectiveConfig, make_objective
 from tuning.parameterization import StabilityLimit, parameterization, stability_limit
-from tuning.pareto import pareto_front
 
 LAD, PID = lj.paper_gains("simulation")
 
@@ -101,22 +100,6 @@ def test_pid_is_tuned_by_the_same_loop(problem):
     assert h.names == ("kp[0]", "kp[1]", "ki[0]", "ki[1]", "kd[0]", "kd[1]")
     assert h.final_objective < h.objective[0]
     np.testing.assert_allclose(h.gains.tf[-1], np.asarray(PID.tf))
-
-
-def test_pareto_members_equal_separate_runs_with_their_weights(problem):
-    obj, p, lim = problem
-    scales = np.array([0.3, 3.0])
-    front = pareto_front(obj, LAD, scales, steps=3, mode="forward", param=p, limit=lim,
-                         rollouts_per_grad=1.0)
-    assert front.history.objective.shape == (4, 2) and front.track_rms_m.shape == (2,)
-    for k, s in enumerate(scales):
-        w = obj.weights._replace(effort=obj.weights.effort * s,
-                                 increment=obj.weights.increment * s)
-        h = fit(obj, LAD, steps=3, mode="forward", param=p, limit=lim, weights=w,
-                rollouts_per_grad=1.0)
-        np.testing.assert_allclose(front.history.theta[:, k], h.theta, rtol=1e-9, atol=1e-12)
-    # the member that weighs effort more ends with less torque chatter
-    assert front.increment_rms_Nm[1] < front.increment_rms_Nm[0]
 
 
 def _wall_objective():

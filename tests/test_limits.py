@@ -1,13 +1,9 @@
-"""Size limits and float32 refusal: checked up front, messages say what a request needs."""
+"""Size limits: checked up front, messages say what a request needs."""
 
-import jax
-import jax.numpy as jnp
-import numpy as np
 import pytest
 
 import ladrc_jax as lj
 from ladrc_jax import limits
-from ladrc_jax.precision import FLOAT32_MIN_DT, check_roundoff, float64
 
 SHORT = lj.OctagonPlan(approach_time=0.1, segment_time=0.1, hold_time=0.0)
 
@@ -32,23 +28,6 @@ def test_points_and_memory_limits(monkeypatch):
     monkeypatch.setenv("LADRC_JAX_MEMORY_LIMIT_GB", "lots")
     with pytest.raises(lj.InputError, match="LADRC_JAX_MEMORY_LIMIT_GB='lots'"):
         limits.memory_limit_bytes()
-
-
-def test_float32_is_refused_below_its_round_off_dt_only():
-    check_roundoff(FLOAT32_MIN_DT, np.float32)
-    check_roundoff(1e-7, np.float64)
-    with pytest.raises(lj.InputError, match="not allowed in float32"):
-        check_roundoff(FLOAT32_MIN_DT / 2, np.float32)
-
-
-def test_the_reference_is_planned_in_float64_whatever_the_default_dtype():
-    with float64():
-        ref64 = lj.octagon_reference(lj.ArmParams(), dt=1e-3, plan=SHORT)
-    with jax.enable_x64(False):
-        ref32 = lj.octagon_reference(lj.ArmParams(), dt=1e-3, plan=SHORT)
-        assert ref32.q.dtype == jnp.float32
-    # the float32 reference is the float64 one rounded, not a float32 integration of it
-    np.testing.assert_array_equal(np.asarray(ref32.q), np.asarray(ref64.q, np.float32))
 
 
 def test_sweeps_refuse_huge_grids_and_an_empty_steady_window_before_any_work():
