@@ -57,3 +57,11 @@ def test_layout_lists_every_module_once():
         listed = re.findall(r"^- `(\w+\.py)`:", part, flags=re.M)
         files = sorted(p.name for p in (ROOT / package).glob("*.py"))
         assert sorted(listed) == files, package
+
+
+def test_every_module_has_its_test_file():
+    """docs/engine.md, "Layout": the tests of ``<package>/<module>.py`` live in
+    ``tests/test_<module>.py``."""
+    modules = [p.stem for package in ("ladrc_jax", "tuning")
+               for p in (ROOT / package).glob("*.py") if p.stem != "__init__"]
+    assert [m for m in modules if not (ROOT / "tests" / f"test_{m}.py").is_file()] == []
