@@ -1,7 +1,8 @@
 """Shared test plans: short octagons keep rollouts quick.
 
-``SHORT_PLAN`` (2.7 s) for single rollouts; ``TUNING_SHORT_PLAN`` (1.1 s, the tuning plan's
-shape) for objectives evaluated many times; ``SWEEP_PLAN`` (3.4 s: the 1 s approach leaves
+``SHORT_PLAN`` (2.8 s) for single rollouts; ``TUNING_SHORT_PLAN`` (1.2 s, the tuning plan's
+shape) for objectives evaluated many times; ``TINY_PLAN`` (1.0 s) for checks of the
+planner and of limits; ``SWEEP_PLAN`` (3.5 s: the 1 s approach leaves
 the observer's steady window of the theorems) for sweeps. ``nominal_run``: one rollout on
 ``SHORT_PLAN``, shared by the modules that check a run. ``octagon_at_rest`` and
 ``octagon_moving_start``: the default octagon at 1 ms with and without its start from rest,
@@ -18,6 +19,7 @@ import ladrc_jax as lj
 SHORT_PLAN = lj.OctagonPlan(approach_time=0.3, segment_time=0.3, hold_time=0.0)
 TUNING_SHORT_PLAN = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
 SWEEP_PLAN = lj.OctagonPlan(approach_time=1.0, segment_time=0.3, hold_time=0.0)
+TINY_PLAN = lj.OctagonPlan(approach_time=0.1, segment_time=0.1, hold_time=0.0)
 
 
 @functools.lru_cache(maxsize=1)

@@ -7,6 +7,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from helpers import SWEEP_PLAN
 
 import ladrc_jax as lj
 
@@ -15,7 +16,7 @@ _spec = importlib.util.spec_from_file_location("ladrc_benchmark_fair", _PATH)
 fc = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fc)
 
-PLAN = lj.OctagonPlan(approach_time=1.0, segment_time=0.3, hold_time=0.0)
+PLAN = SWEEP_PLAN
 
 
 @pytest.fixture(scope="module")

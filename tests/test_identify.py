@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import TUNING_SHORT_PLAN
 
 import ladrc_jax as lj
 from ladrc_jax import scenarios as sc
@@ -181,7 +182,7 @@ def test_gains_tuned_on_the_identified_arm_track_the_true_arm_within_5_percent(l
     ls, _ = least_squares(log)
     ident = identified_arm(ls.pi, lj.ArmParams())
     true_arm = identified_arm(PI, lj.ArmParams())  # ROD with FRICTION, one compiled rollout
-    plan = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
+    plan = TUNING_SHORT_PLAN
     obj = make_objective(
         ident,
         ("nominal",),

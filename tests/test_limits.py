@@ -1,11 +1,10 @@
 """Size limits: checked up front, messages say what a request needs."""
 
 import pytest
+from helpers import TINY_PLAN as SHORT
 
 import ladrc_jax as lj
 from ladrc_jax import limits
-
-SHORT = lj.OctagonPlan(approach_time=0.1, segment_time=0.1, hold_time=0.0)
 
 
 def test_steps_count_samples_and_refuse_overflowing_requests():

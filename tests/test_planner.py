@@ -3,7 +3,7 @@ vertices, its checks, and the default start from rest."""
 
 import numpy as np
 import pytest
-from helpers import SHORT_PLAN, octagon_at_rest, octagon_moving_start, warp_by_quadrature
+from helpers import SHORT_PLAN, TINY_PLAN, octagon_at_rest, octagon_moving_start, warp_by_quadrature
 
 import ladrc_jax as lj
 
@@ -93,7 +93,7 @@ def test_every_allowed_dt_plans_and_too_many_steps_are_refused_up_front():
     from ladrc_jax.clik import clik_alpha
     from ladrc_jax.limits import MAX_STEPS
 
-    plan = lj.OctagonPlan(approach_time=0.1, segment_time=0.1, hold_time=0.0)
+    plan = TINY_PLAN
     r = lj.octagon_reference(ARM, dt=0.05, plan=plan)  # the default CLIK gain obeys alpha dt < 1
     assert r.t.shape == (int(round(plan.duration() / 0.05)) + 1,) and clik_alpha(0.05) * 0.05 < 1
     assert np.all(np.isfinite(r.q))

@@ -5,11 +5,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import TINY_PLAN as SHORT
 
 import ladrc_jax as lj
 from ladrc_jax.precision import FLOAT32_MIN_DT, check_roundoff, float64
-
-SHORT = lj.OctagonPlan(approach_time=0.1, segment_time=0.1, hold_time=0.0)
 
 
 def test_float32_is_refused_below_its_round_off_dt_only():

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from helpers import TINY_PLAN
 
 import ladrc_jax as lj
 from ladrc_jax.reference import check_reference
@@ -10,9 +11,7 @@ ARM = lj.ArmParams()
 
 
 def test_check_reference_names_field_shape_and_non_finite_values():
-    r = lj.octagon_reference(
-        ARM, dt=0.01, plan=lj.OctagonPlan(approach_time=0.1, segment_time=0.1, hold_time=0.0)
-    )
+    r = lj.octagon_reference(ARM, dt=0.01, plan=TINY_PLAN)
     assert check_reference(r) is r
     with pytest.raises(lj.InputError, match=r"Reference\.x=\[nan\]"):
         check_reference(r._replace(x=r.x.at[3, 0].set(np.nan)))

@@ -4,7 +4,7 @@ solved by scipy and against rollouts, and the times T1, T4 they hold from."""
 import numpy as np
 import pytest
 from helpers import SHORT_PLAN as SHORT
-from helpers import nominal_run
+from helpers import SWEEP_PLAN, nominal_run
 
 import ladrc_jax as lj
 from ladrc_jax import run_errors as rerr
@@ -86,7 +86,7 @@ def test_printed_lambda2_fails_in_a_rollout():
     """Payload scenario, wc = 150 > wo = 30 (k1 sigma_1 dominates gamma'): for t >= t0 + T4
     |e2| exceeds eq. (55)'s printed lambda_2 while the observer errors stay below sigma and
     both errors below the restarted bound (docs/model.md, "Theorem 2")."""
-    plan = lj.OctagonPlan(approach_time=1.0, segment_time=0.3, hold_time=0.0)
+    plan = SWEEP_PLAN
     arm = lj.ArmParams()
     ref = lj.octagon_reference(arm, dt=1e-3, plan=plan)
     lad, _ = lj.paper_gains("simulation")

@@ -7,6 +7,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import TUNING_SHORT_PLAN
 
 import ladrc_jax as lj
 from ladrc_jax import compile_cache as cc
@@ -102,7 +103,7 @@ def test_the_library_source_is_part_of_the_key(cache, monkeypatch):
 
 
 def test_the_reference_read_back_is_the_planned_one(cache):
-    plan = lj.OctagonPlan(approach_time=0.3, segment_time=0.1, hold_time=0.0)
+    plan = TUNING_SHORT_PLAN
     vc.disable_value_cache()
     planned = lj.octagon_reference(plan=plan)
     vc.enable_value_cache(cache)
