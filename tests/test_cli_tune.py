@@ -138,14 +138,22 @@ def _without_times(r):
     return r
 
 
-def test_identical_runs_write_identical_reports(tmp_path):
+@pytest.fixture(scope="module")
+def twice(tmp_path_factory):
+    """Two runs with the same arguments: their reports, as written."""
     reports = []
     for name in ("a", "b"):
-        out = tmp_path / name
+        out = tmp_path_factory.mktemp("twice") / name
         assert main(["tune", *TINY, "--iterations", "2", "--baseline", "random", "--out",
                      str(out)]) == 0
-        r = json.loads((out / "report.json").read_text())
-        r["figures"] = sorted(r["figures"])
+        reports.append(json.loads((out / "report.json").read_text()))
+    return reports
+
+
+def test_identical_runs_write_identical_reports(twice):
+    reports = []
+    for r in twice:
+        r = dict(r, figures=sorted(r["figures"]))
         reports.append(_without_times(r))
     assert reports[0] == reports[1]
     assert reports[0]["rollouts_per_gradient"] == 7.0  # one scenario x (1 + 6 tangents)
@@ -174,13 +182,12 @@ def test_final_gains_file_loads_back(full_run):
     assert main(["simulate", "--gains", str(out / "gains.toml"), "--dt", "0.001"]) == 0
 
 
-def test_starts_run_as_one_batch_whose_start_0_is_the_single_run(tmp_path):
+def test_starts_run_as_one_batch_whose_start_0_is_the_single_run(twice, tmp_path):
     """--starts 3: start 0 of the batched run follows the single-start run exactly (same
     start, same steps); the report names the best start and the spread."""
-    args = [*TINY, "--iterations", "2", "--baseline", "none"]
-    assert main(["tune", *args, "--out", str(tmp_path / "one")]) == 0
-    assert main(["tune", *args, "--starts", "3", "--out", str(tmp_path / "three")]) == 0
-    one = json.loads((tmp_path / "one" / "report.json").read_text())
+    assert main(["tune", *TINY, "--iterations", "2", "--baseline", "none", "--starts", "3",
+                 "--out", str(tmp_path / "three")]) == 0
+    one = twice[0]  # the same run with one start (its baseline comes after the fit)
     three = json.loads((tmp_path / "three" / "report.json").read_text())
     s = three["starts"]
     assert one["starts"] is None and s["n"] == 3 and len(s["final_objective"]) == 3
