@@ -1,6 +1,9 @@
 """`ladrc-jax tune` end to end on a tiny path: report, figures, resume, bad arguments."""
 
+import contextlib
+import io
 import json
+import re
 
 import numpy as np
 import pytest
@@ -140,23 +143,37 @@ def _without_times(r):
 
 @pytest.fixture(scope="module")
 def twice(tmp_path_factory):
-    """Two runs with the same arguments: their reports, as written."""
-    reports = []
+    """Two runs with the same arguments: their reports as written, and the first one's
+    progress log (stderr, not a terminal)."""
+    reports, log = [], io.StringIO()
     for name in ("a", "b"):
         out = tmp_path_factory.mktemp("twice") / name
-        assert main(["tune", *TINY, "--iterations", "2", "--baseline", "random", "--out",
-                     str(out)]) == 0
+        with contextlib.redirect_stderr(log if name == "a" else io.StringIO()):
+            assert main(["tune", *TINY, "--iterations", "2", "--baseline", "random", "--out",
+                         str(out)]) == 0
         reports.append(json.loads((out / "report.json").read_text()))
-    return reports
+    return reports, log.getvalue()
 
 
 def test_identical_runs_write_identical_reports(twice):
     reports = []
-    for r in twice:
+    for r in twice[0]:
         r = dict(r, figures=sorted(r["figures"]))
         reports.append(_without_times(r))
     assert reports[0] == reports[1]
     assert reports[0]["rollouts_per_gradient"] == 7.0  # one scenario x (1 + 6 tangents)
+
+
+def test_the_progress_log_names_every_stage_in_order(twice):
+    """Off a terminal, a line at every stage: the work after the iterations is named too."""
+    stages = [re.split(r" \d+/\d+| \(\d", ln.split(": ", 1)[1])[0]  # without count, time
+              for ln in twice[1].splitlines() if ln.startswith("tune ladrc: ")]
+    first_seen = list(dict.fromkeys(stages))  # in order, each once
+    assert first_seen == ["compiling the forward gradient", "iterating",
+                          "random search at the same cost, for comparison",
+                          "design summaries: envelope margins and the paper's scenarios",
+                          "figures", "the report: held-out scenarios, constraints, figures"
+                          " of merit"]
 
 
 def test_constraints_no_design_can_meet_exit_2_naming_them(tmp_path, capsys):
@@ -187,7 +204,7 @@ def test_starts_run_as_one_batch_whose_start_0_is_the_single_run(twice, tmp_path
     start, same steps); the report names the best start and the spread."""
     assert main(["tune", *TINY, "--iterations", "2", "--baseline", "none", "--starts", "3",
                  "--out", str(tmp_path / "three")]) == 0
-    one = twice[0]  # the same run with one start (its baseline comes after the fit)
+    one = twice[0][0]  # the same run with one start (its baseline comes after the fit)
     three = json.loads((tmp_path / "three" / "report.json").read_text())
     s = three["starts"]
     assert one["starts"] is None and s["n"] == 3 and len(s["final_objective"]) == 3

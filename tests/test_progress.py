@@ -63,3 +63,17 @@ def test_quiet_stages_stay_off_a_log_and_an_error_clears_the_terminal_line():
             p.stage("building the objective", quiet=True)
             raise ValueError("bogus scenario")
     assert "building" in term.getvalue() and term.getvalue().endswith("\r\x1b[K")
+
+
+def test_stages_after_the_iterations_keep_the_count_and_the_rate_of_the_iterations():
+    s = io.StringIO()
+    with Progress(3, "tune x", stream=s, tty=False, interval=0.05) as p:
+        p.update(1)
+        time.sleep(0.1)
+        p.update(3)
+        p.stage("figures")
+        time.sleep(0.3)  # refreshed while the figures are drawn
+    after = [ln for ln in s.getvalue().splitlines() if ln.startswith("tune x: figures")]
+    assert len(after) >= 3 and all("3/3" in ln for ln in after)
+    rates = {ln.split(", ")[1].split(" it/s")[0] for ln in after}
+    assert len(rates) == 1 and 0 < float(rates.pop()) <= 2 / 0.1  # 2 iterations in >= 0.1 s

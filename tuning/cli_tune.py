@@ -221,8 +221,10 @@ def _run(args, bar, t0) -> int:
         print(f"ladrc-jax tune: interrupted; {saved}", file=sys.stderr)
         return 128 + getattr(exc, "signum", 2)
     bar.update(hist.iterations)
+    outcome = _outcome(args, arm, problem, start, init, pid, hist, multi, out, bar.stage)
+    bar.stage("the report: held-out scenarios, constraints, figures of merit")
+    report = tr.build_report(outcome)
     bar.close()
-    report = tr.build_report(_outcome(args, arm, problem, start, init, pid, hist, multi, out))
     report["gains_file"] = "gains.toml"  # the final gains; loads with --gains DIR/gains.toml
     report["wall_time_s"] = time.perf_counter() - t0
     lj.save_gains(out / "gains.toml", hist.final_gains, header=f"ladrc-jax tune: final"
@@ -247,8 +249,9 @@ def _constraints(args):
         max_noise_to_torque=args.max_noise_gain, b_uncertainty=args.robust or 1.0)
 
 
-def _outcome(args, arm, problem, start, init, pid, hist, multi, out):
-    """Baseline, fronts, tuned PID, design summaries and figures of a finished fit."""
+def _outcome(args, arm, problem, start, init, pid, hist, multi, out, stage):
+    """Baseline, fronts, tuned PID, design summaries and figures of a finished fit;
+    ``stage(text)`` names each as it begins (the progress display)."""
     from tuning import report as rp
     from tuning import tune as tn
     from tuning.fit import default_optimizer
@@ -256,19 +259,27 @@ def _outcome(args, arm, problem, start, init, pid, hist, multi, out):
     from tuning.tune_report import Outcome
 
     objective, final = problem.objective, hist.final_gains
+    if args.baseline != "none":
+        stage(f"{args.baseline} search at the same cost, for comparison")
     base, sparam = tn.search_baseline(problem, start, args.baseline, float(hist.rollouts[-1]),
                                       args.seed)
+    if args.pareto:
+        stage(f"Pareto front of tracking and effort ({args.pareto} members)")
     front = None if not args.pareto else pareto_front(
         objective, start.gains, effort_scales(args.pareto),
         args.pareto_iterations or args.iterations, default_optimizer(args.lr),
         mode=hist.mode, limit=start.limit, rollouts_per_grad=hist.rollouts_per_grad)
+    compare_pid = args.compare_pid and args.controller == "ladrc"
+    if compare_pid:
+        stage("tuning PID on the same objective, for comparison")
     pid_run = tn.tune_pid(problem, pid, lr=args.lr, iterations=args.iterations,
-                          mode=args.mode, source=args.gains) if (
-        args.compare_pid and args.controller == "ladrc") else None
+                          mode=args.mode, source=args.gains) if compare_pid else None
+    stage("design summaries: envelope margins and the paper's scenarios")
     sim = dict(dt=objective.dt, options=objective.options)
     design = {"paper": rp.design_summary(arm, init, **sim),
               "final": rp.design_summary(arm, final, **sim)}
-    rfront = _robustness_front(args, arm, objective, init, final, front, pid_run)
+    rfront = _robustness_front(args, arm, objective, init, final, front, pid_run, stage)
+    stage("figures")
     worst = int(np.argmax([objective.breakdown(start.gains)["scenarios"][n]["objective"]
                            for n in objective.names]))
     figures = {"objective.png": rp.objective_figure(hist, base, f"{args.controller}: objective"),
@@ -287,10 +298,11 @@ def _outcome(args, arm, problem, start, init, pid, hist, multi, out):
                    design, rp.write_figures(out, figures))
 
 
-def _robustness_front(args, arm, objective, init, final, front, pid_run):
+def _robustness_front(args, arm, objective, init, final, front, pid_run, stage):
     """With --pareto and LADRC: random designs vs the named ones on the 1/Ms front."""
     if not (args.pareto and args.controller == "ladrc"):
         return None
+    stage(f"robustness front ({args.front_designs} random designs)")
     import ladrc_jax as lj
     from tuning.front import robustness_front
 

@@ -60,7 +60,7 @@ class Progress:
         self.total, self.desc = int(total), desc
         self.t0 = time.perf_counter() if t0 is None else float(t0)
         self.stage_name, self.n, self.postfix = "preparing", 0, ""
-        self.t_first = None  # time of the first iteration
+        self.t_first = self.t_last = None  # times of the first and the latest iteration
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._shown = False
@@ -74,8 +74,9 @@ class Progress:
         parts = [f"{self.desc}: {self.stage_name}"]
         if self.n:
             rate = ""
-            if self.n > 1 and self.t_first is not None and t > self.t_first:
-                rate = f", {(self.n - 1) / (t - self.t_first):.1f} it/s"
+            if self.n > 1 and self.t_first is not None and self.t_last > self.t_first:
+                # over the iterations done: the rate stays put in the stages after them
+                rate = f", {(self.n - 1) / (self.t_last - self.t_first):.1f} it/s"
             parts.append(f"{self.n}/{self.total}{rate}")
         parts.append(f"({t:.1f} s)")
         if self.postfix:
@@ -107,9 +108,12 @@ class Progress:
     def update(self, n: int, postfix: str = "") -> None:
         """Iteration ``n`` done; the first one is shown at once."""
         first = self.n == 0 and n > 0
+        now = time.perf_counter() - self.t0
         if first:
-            self.t_first = time.perf_counter() - self.t0
+            self.t_first = now
             self.stage_name = "iterating"
+        if int(n) != self.n:
+            self.t_last = now
         self.n, self.postfix = int(n), postfix
         if first:
             self._emit()
