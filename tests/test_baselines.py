@@ -82,3 +82,27 @@ def test_gradient_beats_random_search_at_equal_budget_on_the_rollout_objective()
 def test_budget_is_validated():
     with pytest.raises(ValueError, match="budget"):
         random_search(_bowl(), parameterization(PID), budget=-1.0)
+
+
+def test_screening_on_the_extreme_gains_keeps_the_answer_of_the_whole_envelope():
+    """Under loop constraints the draws are screened on the envelope points of extreme input
+    gain first: the same designs pass as when every draw is checked on the whole envelope."""
+    import jax
+
+    from tuning.baselines import _radius, _screen, _stable
+    from tuning.constraints import Constraints, margin_limit
+
+    obj = make_objective(scenarios=("nominal",), plan=TUNING_SHORT_PLAN)
+    limit = margin_limit(obj, Constraints())
+    # around a design that meets the default constraints (a restored start)
+    near = LAD._replace(wc=jnp.asarray([25.9, 24.6]), wo=jnp.asarray([447.0, 495.0]),
+                        b0=jnp.asarray([14.8, 40.8]))
+    p = parameterization(LAD).around(near, 3.0)
+    theta = np.asarray(p.sample(jax.random.PRNGKey(0), 256))
+    whole = _radius(p, limit, theta, 64) < limit.rho_max
+    screen = _screen(limit)
+    assert screen.b.shape[0] <= 4 < limit.b.shape[0]
+    refused = _radius(p, screen, theta, 512) >= limit.rho_max
+    assert not np.any(refused & whole)  # it refuses no design the envelope admits
+    assert refused.sum() > 0.8 * (~whole).sum() and 0 < whole.sum() < 256
+    np.testing.assert_array_equal(_stable(p, limit, theta), whole)

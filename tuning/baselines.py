@@ -11,6 +11,7 @@ value. Candidates are evaluated in ``vmap``-ed batches.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, NamedTuple
 
 import jax
@@ -85,17 +86,48 @@ def _batch_fn(objective, param):
 
 
 _RADIUS_CHUNK = 512
+_SURVIVOR_CHUNK = 64
 
 
 def _stable(param, limit, thetas) -> np.ndarray:
-    """Bool (m,): inside the stability limit (all True without a limit or for PID)."""
+    """Bool (m,): inside the stability limit (all True without a limit or for PID).
+
+    Under loop constraints the draws are first screened on the envelope points of extreme
+    input gain (``_screen``) and only the survivors checked on the whole envelope: the same
+    answer, at a fraction of the cost (most draws fail at an extreme point)."""
     thetas = np.asarray(thetas)
     if limit is None or param.kind not in getattr(limit, "kinds", ("ladrc",)) or len(thetas) == 0:
         return np.ones(len(thetas), bool)
+    screen = _screen(limit)
+    if screen is None:
+        return _radius(param, limit, thetas, _RADIUS_CHUNK) < limit.rho_max
+    ok = _radius(param, screen, thetas, _RADIUS_CHUNK) < limit.rho_max
+    if ok.any():
+        ok[ok] = _radius(param, limit, thetas[ok], _SURVIVOR_CHUNK) < limit.rho_max
+    return ok
+
+
+def _radius(param, limit, thetas, chunk) -> np.ndarray:
+    """(m,) largest feasibility index of ``limit`` over the joints, in chunks."""
     fn = memoised("search radius", (param, limit), lambda: jax.jit(jax.vmap(
         lambda th: jnp.max(limit.radius(param.to_gains(th))))))
     put = lambda h: jnp.asarray(h, jnp.result_type(float))  # noqa: E731
-    return chunked_map(fn, thetas, _RADIUS_CHUNK, put) < limit.rho_max
+    return chunked_map(fn, thetas, chunk, put)
+
+
+def _screen(limit):
+    """``limit`` on its envelope points of smallest and largest input gain of each joint, or
+    None (no envelope, or no fewer points). It refuses no design that the whole envelope
+    admits: its soft minima of margins over fewer points are no smaller (-tau log sum exp),
+    its soft maxima of Ms and noise gain no larger, stability at fewer points is no harder
+    and its largest spectral radius no larger."""
+    b = getattr(limit, "b", None)
+    if b is None:
+        return None
+    b = np.asarray(b)
+    rows = sorted({int(pick(b[:, j])) for j in range(b.shape[1])
+                   for pick in (np.argmin, np.argmax)})
+    return None if len(rows) >= b.shape[0] else dataclasses.replace(limit, b=b[rows])
 
 
 def _result(method, objective, param, thetas, vals, budget, discarded) -> SearchResult:
