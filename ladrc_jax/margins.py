@@ -54,6 +54,10 @@ per joint; ``coupled_margins`` the loop-at-a-time margins of the coupled 2x2 loo
 
 The state spaces and transfer functions the margins start from are in
 ``ladrc_jax.loop_models`` (re-exported here).
+
+One module past 400 lines: the single-joint margins, the envelope's and the coupled loop's
+share one numerical scheme (the delta-operator response, the crossover search and its
+implicit-function gradient); splitting them would split that scheme.
 """
 
 from __future__ import annotations

@@ -19,6 +19,9 @@ linearised discrete loop (``ladrc_jax.theory.stability_radius``) for the chosen 
 discretisation and plant integrator, over the plant arms of the scenario set (payload etc.),
 required to stay below ``rho_max``. A start outside is refused with a message giving the
 radii, or projected back (``project_stable``) onto the segment towards a stable anchor.
+
+One module past 400 lines: the coordinates, their box, the stability limit and the
+projection into it are together the tuner's search space, and each is defined by the others.
 """
 
 from __future__ import annotations
