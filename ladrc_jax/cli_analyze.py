@@ -149,9 +149,9 @@ def _analyze_text(report, out: Path) -> str:
 
 
 def run_analyze(args) -> int:
-    from ladrc_jax.analysis import _x64
+    from ladrc_jax.precision import float64
 
-    with _x64():  # the gains as given, and the analysis, in float64
+    with float64():  # the gains as given, and the analysis, in float64
         return _run_analyze(args)
 
 
