@@ -1,6 +1,8 @@
 """Sweep axes: parsing, the checks on names, values and combinations, the table of points and
 how one point's values set the gains and the scenario."""
 
+import warnings
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -21,10 +23,20 @@ def test_parse_axis_spacing_and_lists():
 @pytest.mark.parametrize("spec, match", [("w=1:2:3", "name"), ("wo=1:2:x", "N="),
                                          ("wo=-1:2:3", "log"), ("wo", "NAME="),
                                          ("wc=0,1", "range"), ("dt=0.1", "range"),
-                                         ("wo=a,b", "numbers"), ("payload=-1,0", "range")])
+                                         ("wo=a,b", "numbers"), ("payload=-1,0", "range"),
+                                         ("u_max=1,nan", "not NaN"),
+                                         ("wc=1:inf:3", "finite numbers")])
 def test_parse_axis_errors(spec, match):
     with pytest.raises(ValueError, match=match):
         parse_axis(spec)
+
+
+def test_a_range_whose_points_overflow_is_refused_without_a_numpy_warning():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(lj.InputError, match=r"u_max=\[nan, inf, 1e\+308\]"):
+            parse_axis("u_max=-1e308:1e308:3")
+    assert parse_axis("u_max=5,inf").values.tolist() == [5.0, np.inf]  # no limit: allowed
 
 
 def test_axis_conflicts():

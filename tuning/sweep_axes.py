@@ -61,6 +61,9 @@ def _check_axis_values(name: str, values: np.ndarray) -> None:
         raise InputError(f"axis name={name!r} is not allowed; choose one of {list(AXES)}")
     if values.ndim != 1 or values.size == 0:
         raise InputError(f"axis {name}: values must be a non-empty 1-D list")
+    if np.any(np.isnan(values)):
+        raise InputError(f"axis {name}={values.tolist()} is out of range; allowed numbers, not"
+                         " NaN")
     if not np.all(np.isfinite(values)) and not name.startswith("u_max"):
         raise InputError(f"axis {name}={values.tolist()} is out of range; allowed finite values")
     positive = GAIN_AXES + RATIO_AXES + ("dt", "u_max", "u_max1", "u_max2")
@@ -96,12 +99,16 @@ def parse_axis(spec: str) -> Axis:
             if not n.isdigit() or int(n) < 1:
                 raise InputError(f"grid {name}: N={n!r} is not allowed; allowed integer >= 1")
             n = check_points(int(n), f"grid {name}")
+            if not (np.isfinite(lo) and np.isfinite(hi)):
+                raise InputError(f"grid {name}: LO, HI = {lo:g}, {hi:g} are out of range;"
+                                 " allowed finite numbers")
             if spacing == "log":
                 if lo <= 0 or hi <= 0:
                     raise InputError(f"grid {name}: log spacing needs LO, HI > 0, got {rhs!r}")
                 values = np.geomspace(lo, hi, n)
             else:
-                values = np.linspace(lo, hi, n)
+                with np.errstate(over="ignore", invalid="ignore"):  # refused below if so
+                    values = np.linspace(lo, hi, n)
         else:
             values = np.array([float(v) for v in rhs.split(",")])
     except ValueError as exc:
