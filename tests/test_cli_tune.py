@@ -213,3 +213,18 @@ def test_starts_run_as_one_batch_whose_start_0_is_the_single_run(twice, tmp_path
     assert s["best_objective"] == min(s["final_objective"])
     assert three["history"]["objective"][-1] == pytest.approx(s["best_objective"], rel=1e-12)
     assert s["rollouts_total"] == 3 * s["rollouts_per_start"] == 3 * three["rollouts"]
+
+
+def test_an_interrupt_while_the_objective_is_built_says_nothing_was_saved(tmp_path, capsys,
+                                                                          monkeypatch):
+    from tuning import tune as tn
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tn, "make_problem", interrupted)
+    assert main(["tune", *TINY, "--out", str(tmp_path / "x")]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == ("ladrc-jax tune: interrupted; nothing saved (interrupted before the first"
+                       " checkpoint)")
+    assert not (tmp_path / "x" / "checkpoint.npz").exists()

@@ -160,7 +160,15 @@ def run(args) -> int:
 
     t0 = time.perf_counter()
     with interrupt_on(), Progress(args.iterations, f"tune {args.controller}", t0=t0) as bar:
-        return _run(args, bar, t0)
+        try:
+            return _run(args, bar, t0)
+        except KeyboardInterrupt as exc:  # anywhere: building, tuning or reporting
+            bar.close()
+            ckpt = Path(args.out) / CHECKPOINT
+            saved = (f"state saved in {ckpt}; continue with --resume" if ckpt.exists()
+                     else "nothing saved (interrupted before the first checkpoint)")
+            print(f"ladrc-jax tune: interrupted; {saved}", file=sys.stderr)
+            return 128 + getattr(exc, "signum", 2)
 
 
 def _run(args, bar, t0) -> int:
@@ -208,18 +216,10 @@ def _run(args, bar, t0) -> int:
         g = start.param.to_gains(np.asarray(info["theta"][b]))
         bar.update(i, f"J={float(info['objective'][b]):.4g} {_gains_text(start.param, g)}")
 
-    try:
-        hist, multi = tn.tune(problem, start, lr=args.lr, iterations=args.iterations,
-                              mode=args.mode, starts=args.starts, seed=args.seed,
-                              checkpoint=ckpt, checkpoint_every=args.checkpoint_every,
-                              resume=args.resume, callback=progress, meta=meta,
-                              stage=bar.stage)
-    except KeyboardInterrupt as exc:
-        bar.close()
-        saved = (f"state saved in {ckpt}; continue with --resume" if ckpt.exists()
-                 else "nothing saved (interrupted before the first checkpoint)")
-        print(f"ladrc-jax tune: interrupted; {saved}", file=sys.stderr)
-        return 128 + getattr(exc, "signum", 2)
+    hist, multi = tn.tune(problem, start, lr=args.lr, iterations=args.iterations,
+                          mode=args.mode, starts=args.starts, seed=args.seed, checkpoint=ckpt,
+                          checkpoint_every=args.checkpoint_every, resume=args.resume,
+                          callback=progress, meta=meta, stage=bar.stage)
     bar.update(hist.iterations)
     outcome = _outcome(args, arm, problem, start, init, pid, hist, multi, out, bar.stage)
     bar.stage("the report: held-out scenarios, constraints, figures of merit")
