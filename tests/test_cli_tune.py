@@ -228,3 +228,24 @@ def test_an_interrupt_while_the_objective_is_built_says_nothing_was_saved(tmp_pa
     assert err[-1] == ("ladrc-jax tune: interrupted; nothing saved (interrupted before the first"
                        " checkpoint)")
     assert not (tmp_path / "x" / "checkpoint.npz").exists()
+
+
+def test_a_search_baseline_that_cannot_run_leaves_the_tuned_result(tmp_path, capsys,
+                                                                   monkeypatch):
+    """Too few feasible designs in the baseline's box: the run still writes its result and
+    says why the comparison is missing."""
+    import ladrc_jax as lj
+    from tuning import baselines
+
+    def refused(*a, **k):
+        raise lj.InputError("random search: almost no candidate in the box is inside the"
+                            " stability region; narrow the bounds")
+
+    monkeypatch.setattr(baselines, "random_search", refused)
+    out = tmp_path / "x"
+    assert main(["tune", *TINY, "--iterations", "2", "--out", str(out)]) == 0
+    r = json.loads((out / "report.json").read_text())
+    assert r["baseline"] is None and r["rollouts_to_match_baseline"] is None
+    assert r["baseline_skipped"].startswith("random search: almost no candidate")
+    assert r["final"]["objective"] < r["initial"]["objective"]
+    assert "search baseline skipped: random search: almost no" in capsys.readouterr().out

@@ -252,6 +252,7 @@ def _constraints(args):
 def _outcome(args, arm, problem, start, init, pid, hist, multi, out, stage):
     """Baseline, fronts, tuned PID, design summaries and figures of a finished fit;
     ``stage(text)`` names each as it begins (the progress display)."""
+    from ladrc_jax.errors import InputError
     from tuning import report as rp
     from tuning import tune as tn
     from tuning.fit import default_optimizer
@@ -261,8 +262,12 @@ def _outcome(args, arm, problem, start, init, pid, hist, multi, out, stage):
     objective, final = problem.objective, hist.final_gains
     if args.baseline != "none":
         stage(f"{args.baseline} search at the same cost, for comparison")
-    base, sparam = tn.search_baseline(problem, start, args.baseline, float(hist.rollouts[-1]),
-                                      args.seed)
+    try:
+        base, sparam = tn.search_baseline(problem, start, args.baseline,
+                                          float(hist.rollouts[-1]), args.seed)
+        skipped = None
+    except InputError as e:  # too few feasible designs in its box: the tuned result stands
+        base, sparam, skipped = None, None, str(e)
     if args.pareto:
         stage(f"Pareto front of tracking and effort ({args.pareto} members)")
     front = None if not args.pareto else pareto_front(
@@ -295,7 +300,7 @@ def _outcome(args, arm, problem, start, init, pid, hist, multi, out, stage):
         figures["front.png"] = front_figure(rfront)
     return Outcome(args.controller, str(args.gains), args.lr, args.seed, bool(args.resume),
                    arm, problem, start, hist, multi, base, sparam, front, rfront, pid_run,
-                   design, rp.write_figures(out, figures))
+                   design, rp.write_figures(out, figures), skipped)
 
 
 def _robustness_front(args, arm, objective, init, final, front, pid_run, stage):

@@ -29,7 +29,8 @@ class Outcome(NamedTuple):
     hist : ``History`` of the (best) start.  multistart : ``MultiStart`` or None.
     base, sparam : search baseline and its box (None).  front, rfront : Pareto and
     robustness fronts (None).  pid : tuned-PID dict (None).  design : {"paper", "final"}.
-    figures : names of the figures written.
+    figures : names of the figures written.  baseline_skipped : why the requested search
+    baseline could not run (None: it ran, or none was requested).
     """
 
     controller: str
@@ -49,6 +50,7 @@ class Outcome(NamedTuple):
     pid: Any
     design: dict
     figures: list
+    baseline_skipped: str | None = None
 
 
 def side(objective, param, gains) -> dict:
@@ -148,6 +150,7 @@ def build_report(o: Outcome) -> dict:
             "discarded_unstable": base.discarded,
             "gradient_better": bool(final_side["objective"] < base.best_objective),
         },
+        "baseline_skipped": o.baseline_skipped,
         "rollouts_to_match_baseline": None
         if base is None
         else rollouts_to_reach(hist, base.best_objective),
@@ -281,6 +284,8 @@ def summary(r: dict, out: Path) -> str:
             f"{b['method']} search, same budget: best {fmt(b['best_objective'])}"
             f" ({b['candidates']} candidates); {when}"
         )
+    if r.get("baseline_skipped"):
+        lines.append(f"search baseline skipped: {r['baseline_skipped']}")
     ms = r.get("starts")
     if ms:
         lines.append(
