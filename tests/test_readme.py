@@ -114,5 +114,8 @@ def test_readme_blocks_run_as_written(tmp_path):
             )
             assert r.returncode == 0, f"{' '.join(argv)}: {r.stderr[-2000:]}"
             args = _parse(argv, tmp_path)
-            if getattr(args, "out", None) is not None:
-                assert undocumented(argv[1], tmp_path / args.out) == [], " ".join(argv)
+            out = None if getattr(args, "out", None) is None else tmp_path / args.out
+            if out is not None and out.is_dir():
+                assert undocumented(argv[1], out) == [], " ".join(argv)
+            elif out is not None:  # excite's --out is the one file it writes
+                assert out.is_file() and argv[1] == "excite", " ".join(argv)
