@@ -23,14 +23,14 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import os
-import tempfile
 from pathlib import Path
 from typing import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from ladrc_jax.io import atomic_write
 
 __all__ = ["feed_value", "digest", "value_key", "enable_value_cache", "disable_value_cache",
            "value_cache_dir", "cached", "source_digest"]
@@ -137,17 +137,6 @@ def _load(path: Path, kind):
         return None
 
 
-def _store(path: Path, value) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **{k: np.asarray(v) for k, v in value._asdict().items()})
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def cached(tag: str, inputs, build: Callable, kind):
     """``build()``, a ``kind`` (NamedTuple of arrays), read from the cache when an earlier
     process built it from the same ``inputs`` (module docstring); ``build()`` itself when
@@ -164,8 +153,9 @@ def cached(tag: str, inputs, build: Callable, kind):
     if not isinstance(value, kind):
         raise TypeError(f"cached({tag!r}): build() returned {type(value).__name__}, not"
                         f" {kind.__name__}")
+    arrays = {k: np.asarray(v) for k, v in value._asdict().items()}
     try:
-        _store(path, value)
+        atomic_write(path, lambda f: np.savez(f, **arrays), mode="wb")
     except OSError:  # a full or read-only disk: the result is still good
         pass
     return value
