@@ -6,7 +6,6 @@ import pytest
 from helpers import synthetic_sweep
 
 from tuning import sweep_analysis as sa
-from tuning.sweep_io import FIELDS, SweepResult, field_shape
 
 WO = np.geomspace(100.0, 500.0, 5)  # wo T <= 0.6 at dt = 1 ms: all in the regime
 WC = np.array([10.0, 20.0, 40.0])
@@ -75,18 +74,15 @@ def test_summary_of_a_grid():
 
 
 def _synthetic(rms, sat=None, wo=None, wc=None, eso="zoh"):
-    n = np.shape(rms)
-    two = n + (2,)
-    data = {k: np.zeros(n + field_shape(k)) for k in FIELDS}
-    data["rms_error_m"] = np.asarray(rms, float)
-    data["sat_fraction"] = np.zeros(two) if sat is None else np.asarray(sat, float)
-    data["wo_eff"] = np.full(two, 500.0) if wo is None else wo
-    data["wc_eff"] = np.full(two, 20.0) if wc is None else wc
-    data["b0_eff"] = np.full(two, 1.0)
-    data["b_range"] = np.ones(n + (2, 2))
-    data["rho_linear"] = np.full(two, 0.98)
-    return SweepResult(("a",), {"a": np.arange(n[0])}, data, dict(FIELDS),
-                       {"eso": eso, "dtype": "float64", "dt": 1e-3})
+    """A line of len(rms) points with the given RMS errors, saturation and bandwidths,
+    b0 = b and a linear loop that decays at 2e-2 per step."""
+    two = (len(rms), 2)
+    return synthetic_sweep(
+        {"a": np.arange(len(rms))}, {"eso": eso}, rms_error_m=rms,
+        sat_fraction=np.zeros(two) if sat is None else sat,
+        wo_eff=np.full(two, 500.0) if wo is None else wo,
+        wc_eff=np.full(two, 20.0) if wc is None else wc,
+        b0_eff=np.ones(two), b_range=np.ones(two + (2,)), rho_linear=np.full(two, 0.98))
 
 
 def test_attribute_causes():
