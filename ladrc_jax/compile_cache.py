@@ -15,8 +15,9 @@ Policy:
   from Python.
 
 The command line also keeps the results of deterministic setup steps (the plan's reference,
-the feasible start) in its subdirectory ``values`` (``ladrc_jax.value_cache``); the same
-opt-out turns it off.
+the feasible start) and the traced programs of the tuning run (``ladrc_jax.program_cache``:
+what this cache cannot keep, since tracing precedes its lookup) in its subdirectory
+``values`` (``ladrc_jax.value_cache``); the same opt-out turns them off.
 
 The directory grows with every distinct program (a few hundred kB to a few MB each); it can
 be deleted at any time.

@@ -32,8 +32,8 @@ import numpy as np
 
 from ladrc_jax.io import atomic_write
 
-__all__ = ["feed_value", "digest", "value_key", "enable_value_cache", "disable_value_cache",
-           "value_cache_dir", "cached", "source_digest"]
+__all__ = ["feed_value", "digest", "value_key", "file_key", "enable_value_cache",
+           "disable_value_cache", "value_cache_dir", "cached", "source_digest"]
 
 _STATE: dict = {"dir": None, "source": None}
 _PACKAGES = ("ladrc_jax", "tuning")
@@ -119,7 +119,7 @@ def value_key(x) -> str:
     return digest(x)[0]
 
 
-def _key(tag: str, inputs) -> str | None:
+def file_key(tag: str, inputs) -> str | None:
     """The file key of ``inputs``, or None when they hold an object without a value (a
     function): its identity differs between processes, so no file could be found again."""
     key, alive = digest((tag, inputs, source_digest(), jax.__version__,
@@ -142,7 +142,7 @@ def cached(tag: str, inputs, build: Callable, kind):
     process built it from the same ``inputs`` (module docstring); ``build()`` itself when
     the cache is off. An exception of ``build`` stores nothing."""
     directory = _STATE["dir"]
-    key = None if directory is None else _key(tag, inputs)
+    key = None if directory is None else file_key(tag, inputs)
     if key is None:
         return build()
     path = directory / f"{tag}-{key}.npz"

@@ -1,0 +1,109 @@
+"""Traced programs on disk: read back instead of traced, the same numbers as ``jax.jit``,
+keyed by value and shapes, never from a damaged file, off unless the value cache is on."""
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ladrc_jax import value_cache as vc
+from ladrc_jax.program_cache import SUFFIX, cached_jit
+
+
+class State(NamedTuple):
+    x: object
+    n: object
+
+
+@pytest.fixture
+def cache(tmp_path):
+    before = vc.value_cache_dir()
+    yield vc.enable_value_cache(tmp_path / "values")
+    if before is None:
+        vc.disable_value_cache()
+    else:
+        vc.enable_value_cache(before)
+
+
+def _counting(scale):
+    """fn(state, w) -> (State, scalar), counting its traces."""
+    traces = []
+
+    def fn(state, w):
+        traces.append(1)
+        y = jnp.sin(state.x) * scale + jnp.cumsum(w) ** 2
+        return State(y, state.n + 1), jnp.sum(y)
+
+    return fn, traces
+
+
+def _tree(args):
+    return jax.tree_util.tree_structure((State(0, 0), 0))
+
+
+def _args(n=5):
+    x = jnp.linspace(0.1, 2.0, n, dtype=jnp.float32)
+    return State(x, jnp.zeros((), jnp.int32)), jnp.arange(n, dtype=jnp.float32) / 7
+
+
+def _programs(cache):
+    return sorted(p.name for p in cache.glob(f"*{SUFFIX}"))
+
+
+def test_a_later_process_reads_the_program_instead_of_tracing_it(cache):
+    fn, traces = _counting(3.0)
+    expected = jax.jit(fn)(*_args())
+    first = cached_jit("toy", ("toy", 3.0), fn, _tree)(*_args())
+    assert len(_programs(cache)) == 1
+    again, traces_again = _counting(3.0)  # a new process: a new function object
+    second = cached_jit("toy", ("toy", 3.0), again, _tree)(*_args())
+    assert traces_again == []
+    for got in (first, second):
+        assert isinstance(got[0], State)
+        leaves = jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(expected)
+        for a, b in zip(*leaves, strict=True):
+            assert a.dtype == b.dtype
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_other_inputs_or_shapes_are_other_programs(cache):
+    fn, _ = _counting(3.0)
+    cached_jit("toy", ("toy", 3.0), fn, _tree)(*_args())
+    cached_jit("toy", ("toy", 4.0), _counting(4.0)[0], _tree)(*_args())
+    call = cached_jit("toy", ("toy", 3.0), fn, _tree)
+    call(*_args(7))
+    assert len(_programs(cache)) == 3
+    y4 = cached_jit("toy", ("toy", 4.0), _counting(4.0)[0], _tree)(*_args())[1]
+    y3 = call(*_args())[1]
+    assert float(y4) != float(y3)
+
+
+def test_no_file_without_a_value_or_without_the_cache(cache, tmp_path):
+    fn, traces = _counting(3.0)
+    got = cached_jit("toy", ("toy", lambda: 0), fn, _tree)(*_args())  # a function: no value
+    assert _programs(cache) == [] and len(traces) == 1
+    np.testing.assert_array_equal(np.asarray(got[1]), np.asarray(jax.jit(fn)(*_args())[1]))
+    vc.disable_value_cache()
+    cached_jit("toy", ("toy", 3.0), fn, _tree)(*_args())
+    assert list(tmp_path.rglob(f"*{SUFFIX}")) == []
+
+
+def test_a_damaged_file_is_traced_again_and_replaced(cache):
+    fn, _ = _counting(3.0)
+    cached_jit("toy", ("toy", 3.0), fn, _tree)(*_args())
+    (path,) = cache.glob(f"*{SUFFIX}")
+    path.write_bytes(b"not a program")
+    again, traces = _counting(3.0)
+    got = cached_jit("toy", ("toy", 3.0), again, _tree)(*_args())
+    assert len(traces) == 1 and path.stat().st_size > 100
+    np.testing.assert_array_equal(np.asarray(got[1]), np.asarray(jax.jit(fn)(*_args())[1]))
+    assert not [p for p in cache.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_an_output_tree_that_is_not_the_function_s_is_refused(cache):
+    fn, _ = _counting(3.0)
+    with pytest.raises(TypeError, match="out_tree"):
+        cached_jit("toy", ("toy", 3.0), fn, lambda args: jax.tree_util.tree_structure(0))(
+            *_args())
