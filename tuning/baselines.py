@@ -19,7 +19,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ladrc_jax.errors import InputError
-from tuning.cache import chunked_map, memoised
+from ladrc_jax.program_cache import LEAF
+from tuning.cache import chunked_map, memoised_program
 from tuning.fit import batch_tree
 from tuning.objective import Objective
 from tuning.parameterization import Parameterization
@@ -75,14 +76,12 @@ def evaluate(objective: Objective, param: Parameterization, thetas, *, weights=N
 
 
 def _batch_fn(objective, param):
-    def build():
-        kw = {"barrier": False} if isinstance(objective, Objective) else {}
+    kw = {"barrier": False} if isinstance(objective, Objective) else {}
 
-        def value(theta, w):  # loop constraints screen candidates; no barrier in the value
-            return objective(param.to_gains(theta), w, **kw)
-        return jax.jit(jax.vmap(value))
+    def value(theta, w):  # loop constraints screen candidates; no barrier in the value
+        return objective(param.to_gains(theta), w, **kw)
 
-    return memoised("search value", (objective, param), build)
+    return memoised_program("search value", (objective, param), lambda: jax.vmap(value), LEAF)
 
 
 _RADIUS_CHUNK = 512
@@ -109,8 +108,8 @@ def _stable(param, limit, thetas) -> np.ndarray:
 
 def _radius(param, limit, thetas, chunk) -> np.ndarray:
     """(m,) largest feasibility index of ``limit`` over the joints, in chunks."""
-    fn = memoised("search radius", (param, limit), lambda: jax.jit(jax.vmap(
-        lambda th: jnp.max(limit.radius(param.to_gains(th))))))
+    fn = memoised_program("search radius", (param, limit), lambda: jax.vmap(
+        lambda th: jnp.max(limit.radius(param.to_gains(th)))), LEAF)
     put = lambda h: jnp.asarray(h, jnp.result_type(float))  # noqa: E731
     return chunked_map(fn, thetas, chunk, put)
 

@@ -17,9 +17,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladrc_jax.program_cache import cached_jit
 from ladrc_jax.value_cache import digest, value_key
 
-__all__ = ["value_key", "memoised", "clear", "chunked_map", "MAX_ENTRIES"]
+__all__ = ["value_key", "memoised", "memoised_program", "clear", "chunked_map", "MAX_ENTRIES"]
 
 MAX_ENTRIES = 16
 _ENTRIES: dict = {}
@@ -34,6 +35,14 @@ def memoised(tag: str, inputs: Any, build: Callable[[], Any]):
             _ENTRIES.clear()
         _ENTRIES[key] = (alive, build())
     return _ENTRIES[key][1]
+
+
+def memoised_program(tag: str, inputs: Any, make_fn: Callable[[], Callable], out_tree):
+    """``jax.jit(make_fn())`` compiled once per ``(tag, value of inputs)`` in a process, its
+    traced program kept on disk for later processes (``ladrc_jax.program_cache.cached_jit``;
+    ``inputs`` must determine what the function computes, ``out_tree`` is its output's
+    tree)."""
+    return memoised(tag, inputs, lambda: cached_jit(tag, inputs, make_fn(), out_tree))
 
 
 def clear() -> None:

@@ -59,7 +59,7 @@ import numpy as np
 import ladrc_jax as lj
 from ladrc_jax.errors import InputError, InputTypeError
 from ladrc_jax.params import check_range
-from tuning.cache import memoised
+from tuning.cache import memoised_program
 
 TUNING_PLAN = lj.OctagonPlan(approach_time=1.0, segment_time=0.5, hold_time=0.0)
 
@@ -313,7 +313,8 @@ class Objective:
 
     def concrete_terms(self, gains) -> Terms:
         """``terms(gains)`` evaluated by a compiled program kept per objective value."""
-        fn = memoised("objective terms", self, lambda: jax.jit(self.terms))
+        tree = jax.tree_util.tree_structure(Terms(*(0,) * len(Terms._fields)))
+        fn = memoised_program("objective terms", self, lambda: self.terms, tree)
         return fn(lj.as_arrays(gains))
 
     def per_scenario(self, terms: Terms, weights: Weights | None = None):

@@ -137,14 +137,19 @@ def _envelope_fn(arm, dt, eso, plant):
     import jax
 
     from ladrc_jax import margins as mg
+    from ladrc_jax.program_cache import cached_jit
     from tuning.cache import memoised
+
+    tree = jax.tree_util.tree_structure(mg.Margins(*(0,) * len(mg.Margins._fields)))
 
     def build():
         env = mg.envelope(arm)
-        return env, jax.jit(lambda g: mg.envelope_margins(g, env, dt, eso, plant))
+        return env, cached_jit("design envelope", inputs,
+                               lambda g: mg.envelope_margins(g, env, dt, eso, plant), tree)
 
     arm = type(arm)(*(None if x is None else np.asarray(x, float) for x in arm))
-    return memoised("design envelope", (arm, float(dt), eso, plant), build)
+    inputs = (arm, float(dt), eso, plant)
+    return memoised("design envelope", inputs, build)
 
 
 def design_summary(arm, gains, *, dt: float = 1e-3, options=None) -> dict:
