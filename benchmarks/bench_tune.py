@@ -70,7 +70,8 @@ def _row(label: str, r: dict, wall: float, first: float) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--iterations", type=int, default=200)
+    ap.add_argument("--iterations", type=int, default=None,
+                    help="iterations of every run (default: each tree's own default)")
     ap.add_argument("--starts", type=int, default=32, help="N of the batched run (0: skip)")
     ap.add_argument(
         "--root",
@@ -80,14 +81,15 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--compare", action="store_true", help="also seeds 1 and 2, tuned PID")
     args = ap.parse_args(argv)
-    print(f"cpu cores: {os.cpu_count()}, JAX float32, {args.iterations} iterations")
+    print(f"cpu cores: {os.cpu_count()}, JAX float32, iterations:"
+          f" {args.iterations or 'each tree default'}")
     head = (
         f"{'run':<22}{'wall s':>8}{'first it':>9}{'fit s':>8}{'it/s':>7}{'J final':>10}"
         f"{'drop':>8}{'heldout':>9}{'random':>10}{'rollouts':>9}{'match':>9}"
     )
     print(head)
     print("-" * len(head))
-    it = ["--iterations", str(args.iterations)]
+    it = [] if args.iterations is None else ["--iterations", str(args.iterations)]
     res = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -134,10 +136,13 @@ def main(argv=None) -> int:
             f" {'is' if s['default_in_best_basin'] else 'is not'}"
         )
     if args.root is not None:
-        ro = res["other: warm (default)"][0]["final"]["objective"]
-        rt = res["warm (default)"][0]["final"]["objective"]
+        other, this = res["other: warm (default)"][0], res["warm (default)"][0]
+        ro, rt = other["final"]["objective"], this["final"]["objective"]
+        mo, mt = (r["history"]["objective"][-1] for r in (other, this))
         print(
-            f"final objective: this tree {rt:.6g}, other {ro:.6g} (ratio {rt / ro:.4f});"
+            f"final objective (no barrier): this tree {rt:.6g}, other {ro:.6g} (ratio"
+            f" {rt / ro:.4f}); minimised (with the barrier): {mt:.6g} vs {mo:.6g} (ratio"
+            f" {mt / mo:.4f}); {this['iterations']} vs {other['iterations']} iterations;"
             f" default wall {w:.1f} s vs {res['other: warm (default)'][1]:.1f} s"
         )
     return 0

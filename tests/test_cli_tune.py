@@ -111,6 +111,7 @@ def test_resume_continues_to_the_uninterrupted_result(tmp_path):
     (["--iterations", "0"], "--iterations"),
     (["--controller", "lqr"], "--controller"),
     (["--lr", "-1"], "--lr"),
+    (["--lr-patience", "-1"], "--lr-patience"),
     (["--baseline", "bayes"], "--baseline"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv, needle, capsys):

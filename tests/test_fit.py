@@ -8,6 +8,8 @@ import pytest
 from helpers import TUNING_SHORT_PLAN as PLAN
 
 import ladrc_jax as lj
+from ladrc_jax import value_cache as vc
+from tuning import cache as tuning_cache
 from tuning.fit import (
     _compile_eval,
     _compile_value,
@@ -94,6 +96,23 @@ def test_fit_lowers_the_objective_and_records_the_history(problem):
     np.testing.assert_allclose(np.asarray(g3.wo), h.gains.wo[3], rtol=1e-12)
 
 
+def test_the_iteration_runs_from_a_stored_program_with_the_same_numbers(problem, tmp_path):
+    obj, p, lim = problem
+    runs, before = {}, vc.value_cache_dir()  # a command-line test may have turned it on
+    try:
+        for where in ("traced here", "stored"):
+            tuning_cache.clear()  # no compiled step kept from an earlier run in the process
+            vc.enable_value_cache(tmp_path) if where == "stored" else vc.disable_value_cache()
+            runs[where] = fit(obj, LAD, steps=3, param=p, limit=lim, mode="forward")
+    finally:
+        vc.enable_value_cache(before) if before else vc.disable_value_cache()
+        tuning_cache.clear()
+    assert len(list(tmp_path.glob("fit-step-*.jaxexport"))) == 1
+    for field in ("objective", "theta", "grad_norm", "radius"):
+        np.testing.assert_array_equal(getattr(runs["stored"], field),
+                                      getattr(runs["traced here"], field))
+
+
 def test_pid_is_tuned_by_the_same_loop(problem):
     obj, _, _ = problem
     h = fit(obj, PID, steps=4, mode="forward", rollouts_per_grad=10.0)
@@ -169,3 +188,32 @@ def test_mode_choice_and_argument_checks():
     with pytest.raises(ValueError, match="not finite at the start"):
         fit(CustomObjective(lambda g, w: jnp.sum(g.wc) * jnp.inf), LAD, steps=1,
             mode="forward", rollouts_per_grad=1.0)
+
+
+def test_the_step_size_halves_at_each_plateau_of_the_objective_down_to_its_floor():
+    # Adam's step under a constant gradient is the step size itself (m/sqrt(v) = 1)
+    lr, p = 0.05, 3
+    opt = optax.with_extra_args_support(default_optimizer(lr, patience=p))
+    for falling in (True, False):  # 1 % per step (progress) or a constant objective
+        state = opt.init(jnp.zeros(1))
+        for k in range(10 * p):
+            value = jnp.asarray(0.99 ** k if falling else 1.0)
+            upd, state = opt.update(jnp.ones(1), state, jnp.zeros(1), value=value)
+            size = lr if falling else lr * max(0.5 ** (k // p), 0.02)
+            np.testing.assert_allclose(-float(upd[0]), size, rtol=1e-6)
+    constant = default_optimizer(lr, patience=None)
+    upd, _ = constant.update(jnp.ones(1), constant.init(jnp.zeros(1)))
+    np.testing.assert_allclose(-float(upd[0]), lr, rtol=1e-6)
+    with pytest.raises(ValueError, match="patience=0"):
+        default_optimizer(lr, patience=0)
+
+
+def test_the_plateau_rule_settles_adam_where_a_constant_step_keeps_circling():
+    target = 1.2 * np.asarray(LAD.wc)  # 0.18 away in log: within reach of either
+    quad = CustomObjective(lambda g, w: jnp.sum(jnp.abs(jnp.log(g.wc) - jnp.log(target))))
+    errors = {}
+    for patience in (None, 5):
+        h = fit(quad, LAD, default_optimizer(0.05, patience=patience), steps=150,
+                mode="reverse", rollouts_per_grad=1.0, freeze=("wo", "b0"))
+        errors[patience] = np.max(np.abs(np.log(h.final_gains.wc / target)))
+    assert errors[5] < 0.25 * errors[None]  # measured 0.09

@@ -46,10 +46,14 @@ def register(subparsers) -> None:
     p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), metavar="SPEC",
                    help="scenario set: NAME or NAME@PAYLOAD_KG, NAME listed below (default:"
                    " %(default)s)")
-    p.add_argument("--iterations", type=int_at_least(1), default=200,
+    p.add_argument("--iterations", type=int_at_least(1), default=60,
                    help="optimiser iterations (default: %(default)s)")
     p.add_argument("--lr", type=positive_float, default=0.05,
                    help="Adam learning rate in log-gain units (default: %(default)s)")
+    p.add_argument("--lr-patience", type=int_at_least(0), default=5, metavar="N",
+                   help="the step size halves whenever N accepted iterations pass without"
+                   " the objective falling by 0.1%% from its best, down to lr/50; 0 keeps"
+                   " it at lr (default: %(default)s)")
     p.add_argument("--seed", type=int_at_least(0), default=0,
                    help="noise keys (seed + i) and baseline draws; held-out uses seed + 1000")
     p.add_argument("--starts", type=int_at_least(1), default=1, metavar="N",
@@ -206,8 +210,8 @@ def _run(args, bar, t0) -> int:
     except ConstraintError as e:
         raise UsageError(f"{args.controller}: {e}") from None
     meta = {"controller": args.controller, "scenarios": list(problem.objective.names),
-            "lr": args.lr, "seed": args.seed, "gains": str(args.gains),
-            "on_unstable": args.on_unstable, "starts": args.starts,
+            "lr": args.lr, "lr_patience": args.lr_patience, "seed": args.seed,
+            "gains": str(args.gains), "on_unstable": args.on_unstable, "starts": args.starts,
             "armature": np.asarray(arm.armature, float).tolist(), "plan": plan._asdict(),
             "integrator": args.integrator, "eso": args.eso}
 
@@ -216,8 +220,9 @@ def _run(args, bar, t0) -> int:
         g = start.param.to_gains(np.asarray(info["theta"][b]))
         bar.update(i, f"J={float(info['objective'][b]):.4g} {_gains_text(start.param, g)}")
 
-    hist, multi = tn.tune(problem, start, lr=args.lr, iterations=args.iterations,
-                          mode=args.mode, starts=args.starts, seed=args.seed, checkpoint=ckpt,
+    hist, multi = tn.tune(problem, start, lr=args.lr, patience=_patience(args),
+                          iterations=args.iterations, mode=args.mode, starts=args.starts,
+                          seed=args.seed, checkpoint=ckpt,
                           checkpoint_every=args.checkpoint_every, resume=args.resume,
                           callback=progress, meta=meta, stage=bar.stage)
     bar.update(hist.iterations)
@@ -237,6 +242,11 @@ def _run(args, bar, t0) -> int:
     else:
         print(tr.summary(report, out))
     return 0
+
+
+def _patience(args):
+    """``--lr-patience`` as ``tuning.fit.default_optimizer``'s ``patience`` (0: None)."""
+    return args.lr_patience or None
 
 
 def _constraints(args):
@@ -272,13 +282,15 @@ def _outcome(args, arm, problem, start, init, pid, hist, multi, out, stage):
         stage(f"Pareto front of tracking and effort ({args.pareto} members)")
     front = None if not args.pareto else pareto_front(
         objective, start.gains, effort_scales(args.pareto),
-        args.pareto_iterations or args.iterations, default_optimizer(args.lr),
+        args.pareto_iterations or args.iterations,
+        default_optimizer(args.lr, patience=_patience(args)),
         mode=hist.mode, limit=start.limit, rollouts_per_grad=hist.rollouts_per_grad)
     compare_pid = args.compare_pid and args.controller == "ladrc"
     if compare_pid:
         stage("tuning PID on the same objective, for comparison")
-    pid_run = tn.tune_pid(problem, pid, lr=args.lr, iterations=args.iterations,
-                          mode=args.mode, source=args.gains) if compare_pid else None
+    pid_run = tn.tune_pid(problem, pid, lr=args.lr, patience=_patience(args),
+                          iterations=args.iterations, mode=args.mode,
+                          source=args.gains) if compare_pid else None
     stage("design summaries: envelope margins and the paper's scenarios")
     sim = dict(dt=objective.dt, options=objective.options)
     design = {"paper": rp.design_summary(arm, init, **sim),
@@ -300,7 +312,7 @@ def _outcome(args, arm, problem, start, init, pid, hist, multi, out, stage):
         figures["front.png"] = front_figure(rfront)
     return Outcome(args.controller, str(args.gains), args.lr, args.seed, bool(args.resume),
                    arm, problem, start, hist, multi, base, sparam, front, rfront, pid_run,
-                   design, rp.write_figures(out, figures), skipped)
+                   design, rp.write_figures(out, figures), skipped, _patience(args))
 
 
 def _robustness_front(args, arm, objective, init, final, front, pid_run, stage):

@@ -49,6 +49,7 @@ import numpy as np
 from ladrc_jax import margins as mg
 from ladrc_jax.errors import InputError
 from ladrc_jax.params import check_range
+from tuning.cache import memoised_program
 from tuning.parameterization import StabilityLimit
 
 # constraint name -> (Margins field, "min" / "max", slack scale)
@@ -210,7 +211,7 @@ class MarginLimit(StabilityLimit):
     def report(self, gains) -> MarginReport:
         from ladrc_jax.params import as_arrays
 
-        values, slack, stable, rad = _report_jit(self, as_arrays(gains))
+        values, slack, stable, rad = _report_fn(self)(as_arrays(gains))
         values = {k: np.asarray(v, float) for k, v in values.items()}
         slack = {k: np.asarray(v, float) for k, v in slack.items()}
         st = np.asarray(stable, bool)
@@ -223,7 +224,7 @@ class MarginLimit(StabilityLimit):
         """``barrier(gains)`` as a float, from the compiled program of ``report``."""
         from ladrc_jax.params import as_arrays
 
-        return float(self._barrier_of(_report_jit(self, as_arrays(gains))[1]))
+        return float(self._barrier_of(_report_fn(self)(as_arrays(gains))[1]))
 
 
 @partial(jax.jit, static_argnames=("dt", "eso", "plant"))
@@ -239,8 +240,12 @@ def _points_margins(gains, b, dt, eso, plant) -> mg.Margins:
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs, -1), *per)  # (m, 2)
 
 
-# MarginLimit hashes by identity (eq=False) and carries arrays: a static jit argument
-_report_jit = jax.jit(lambda limit, gains: limit.values_and_slack(gains), static_argnums=0)
+def _report_fn(limit):
+    """``limit.values_and_slack`` compiled once per value of ``limit``, its traced program
+    kept on disk (``tuning.cache.memoised_program``)."""
+    names = {name: 0 for name in limit.constraints.active}
+    tree = jax.tree_util.tree_structure((names, names, 0, 0))
+    return memoised_program("margin report", limit, lambda: limit.values_and_slack, tree)
 
 
 def margin_limit(objective, constraints: Constraints, n_theta: int = 12,
@@ -287,10 +292,10 @@ def describe_failure(limit: MarginLimit, gains) -> str:
 def restore(param, limit: MarginLimit, gains, steps: int = 300, lr: float = 0.05):
     """Move ``gains`` into the feasible set of ``limit`` (margins only, no rollouts).
 
-    Minimises ``limit.violation`` with ``tuning.fit`` (Adam in the parameterisation's
-    coordinates, box projection, steps that lose stability rejected) and returns the first
-    iterate that ``limit`` accepts. Raises ``ConstraintError`` (naming the constraint and
-    the best value reached) when none is found.
+    Minimises ``limit.violation`` with ``tuning.fit`` (Adam at a constant step in the
+    parameterisation's coordinates, box projection, steps that lose stability rejected) and
+    returns the first iterate that ``limit`` accepts. Raises ``ConstraintError`` (naming
+    the constraint and the best value reached) when none is found.
     """
     from tuning.fit import default_optimizer, fit
     from tuning.objective import CustomObjective
@@ -303,8 +308,8 @@ def restore(param, limit: MarginLimit, gains, steps: int = 300, lr: float = 0.05
     obj = CustomObjective(lambda g, w: limit.violation(g), cost=0, names=("margins",))
     g, best, best_v = gains, gains, np.inf
     for _ in range(max(1, -(-int(steps) // _RESTORE_CHUNK))):  # stop at the first feasible
-        hist = fit(obj, g, default_optimizer(lr), _RESTORE_CHUNK, param=param, mode="forward",
-                   limit=stab, rollouts_per_grad=0.0, on_unstable="refuse")
+        hist = fit(obj, g, default_optimizer(lr, patience=None), _RESTORE_CHUNK, param=param,
+                   mode="forward", limit=stab, rollouts_per_grad=0.0, on_unstable="refuse")
         for i in range(1, hist.iterations + 1):
             if hist.accepted[i] and limit.report(hist.at(i)).feasible:
                 return hist.at(i)

@@ -3,7 +3,7 @@
 The optimiser works on the free unconstrained coordinates theta of a ``Parameterization``
 (log bandwidths, log wo/wc through a softplus, log b0; or log kp, ki, kd). One iteration:
 
-1. ``updates = optimizer.update(grad, state, theta)``; the trial point is
+1. ``updates = optimizer.update(grad, state, theta, value=objective)``; the trial point is
    ``clip(theta + s * updates)`` (box projection), ``s`` the step scale (starts at 1);
 2. objective, gradient and the stability radius are evaluated at the trial point;
 3. the step is *accepted* when objective and gradient are finite and the linearised discrete
@@ -51,6 +51,7 @@ import numpy as np
 import optax
 
 from ladrc_jax.errors import InputError
+from ladrc_jax.program_cache import cached_jit
 from tuning.cache import memoised
 from tuning.checkpoint import (
     remove_stale_temporaries,
@@ -76,24 +77,57 @@ MODES = ("auto", "forward", "reverse")
 AUTO_REVERSE_MARGIN = 1.25
 DEFAULT_LR = 0.05
 DEFAULT_CLIP = 1.0
+DEFAULT_PATIENCE = 5  # accepted iterations without progress before the step halves
+PLATEAU_RTOL = 1e-3  # progress: the objective falls below (1 - rtol) x its best
+PLATEAU_FACTOR = 0.5  # the step size's fall at a plateau
+PLATEAU_FLOOR = 0.02  # the step size stops falling at this fraction of lr
 MIN_SCALE = 1e-6  # the run stops when every step scale falls below this
 
 
-def default_optimizer(lr: float = DEFAULT_LR, clip: float = DEFAULT_CLIP):
-    """``optax.chain(clip_by_global_norm(clip), adam(lr))``.
+def default_optimizer(lr: float = DEFAULT_LR, clip: float = DEFAULT_CLIP,
+                      patience: int | None = DEFAULT_PATIENCE):
+    """``optax.chain(clip_by_global_norm(clip), adam(lr), reduce_on_plateau(...))``.
 
     lr is in units of the log coordinates: 0.05 moves a gain by about 5 % per iteration.
-    The same (lr, clip) gives the same object, so the compiled iteration of ``fit`` (keyed
-    by the optimiser) is reused by later runs in the process.
+    The step size halves (``PLATEAU_FACTOR``) whenever ``patience`` accepted iterations pass
+    without the objective falling below (1 - ``PLATEAU_RTOL``) times its best, down to
+    ``PLATEAU_FLOOR`` x lr (``optax.contrib.reduce_on_plateau``, fed the objective at the
+    current iterate); ``patience=None`` keeps it at lr. A start far from the optimum (PID
+    from Table 1) keeps the full step while it makes progress; near one, where Adam at a
+    constant step circles the optimum (the default LADRC problem's objective wanders by
+    0.1 % from iteration 60 to 200), the step shrinks and the iterate settles. The state
+    is the optimiser's, so checkpoints keep it and a resumed run follows the same path.
+    The same (lr, clip, patience) gives the same object, so the compiled iteration of
+    ``fit`` (keyed by the optimiser) is reused by later runs in the process.
     """
     if not (lr > 0 and np.isfinite(lr)):
         raise InputError(f"lr={lr} is out of range; allowed (0, inf)")
-    return _optimizer(float(lr), float(clip))
+    if patience is not None and not (isinstance(patience, (int, np.integer)) and patience >= 1):
+        raise InputError(f"patience={patience!r} is out of range; allowed integers >= 1 or"
+                         " None")
+    return _optimizer(float(lr), float(clip), None if patience is None else int(patience))
 
 
-@lru_cache(maxsize=16)
-def _optimizer(lr: float, clip: float):
-    return optax.chain(optax.clip_by_global_norm(clip), optax.adam(lr))
+_SETTINGS: dict = {}  # id of a default_optimizer object -> its settings (objects kept alive)
+
+
+@lru_cache(maxsize=None)
+def _optimizer(lr: float, clip: float, patience: int | None):
+    parts = [optax.clip_by_global_norm(clip), optax.adam(lr)]
+    if patience is not None:
+        parts.append(optax.contrib.reduce_on_plateau(
+            factor=PLATEAU_FACTOR, patience=patience, rtol=PLATEAU_RTOL,
+            min_scale=PLATEAU_FLOOR))
+    opt = optax.chain(*parts)
+    _SETTINGS[id(opt)] = ("default_optimizer", lr, clip, patience, PLATEAU_FACTOR,
+                          PLATEAU_RTOL, PLATEAU_FLOOR)
+    return opt
+
+
+def _optimizer_value(optimizer):
+    """The settings of a ``default_optimizer`` object (a value that names what it computes);
+    any other transformation as itself (a value only by identity)."""
+    return _SETTINGS.get(id(optimizer), optimizer)
 
 
 class History(NamedTuple):
@@ -230,11 +264,18 @@ def compile_step(objective, param, mode, limit, optimizer):
     ``step(theta, value, grad, radius, opt_state, scale, w) -> _Step``.
 
     With ``scale = 0`` and a zero gradient the trial point is ``theta`` itself (``clip`` of a
-    point in the box), which is how the start is evaluated by the same program.
+    point in the box), which is how the start is evaluated by the same program. With a
+    ``default_optimizer`` the traced program is kept on disk (``ladrc_jax.program_cache``),
+    so a later process with the same objective skips the tracing.
     """
     def build():
         vg = _value_and_grad_fn(objective, param, mode)
         radius_fn = _radius_fn(param, limit)
+        tx = optax.with_extra_args_support(optimizer)
+
+        def _update(grad, opt_state, theta, value):  # value: for schedules that read it
+            return tx.update(grad, opt_state, theta, value=value)
+
         applies = limit is not None and param.kind in getattr(limit, "kinds", ("ladrc",))
         rho_max = limit.rho_max if applies else np.inf
 
@@ -243,7 +284,7 @@ def compile_step(objective, param, mode, limit, optimizer):
             return v, g, radius_fn(theta)
 
         def step(theta, value, grad, radius, opt_state, scale, w):
-            upd, state_try = jax.vmap(optimizer.update)(grad, opt_state, theta)
+            upd, state_try = jax.vmap(_update)(grad, opt_state, theta, value)
             theta_try = param.clip(theta + scale[:, None] * upd)
             v, g, r = jax.vmap(one)(theta_try, w)
             ok = (jnp.isfinite(v) & jnp.all(jnp.isfinite(g), axis=-1)
@@ -254,8 +295,14 @@ def compile_step(objective, param, mode, limit, optimizer):
                          jax.tree_util.tree_map(pick, state_try, opt_state),
                          jnp.where(ok, jnp.minimum(2.0 * scale, 1.0), 0.5 * scale), ok,
                          jnp.linalg.norm(g_new, axis=-1), v, r)
-        return jax.jit(step)
+        inputs = (objective, param, mode, limit, _optimizer_value(optimizer))
+        return cached_jit("fit-step", inputs, step, _step_tree)
     return memoised("fit step", (objective, param, mode, limit, optimizer), build)
+
+
+def _step_tree(args):
+    """The tree of ``_Step`` for the arguments of the compiled step (its opt_state's)."""
+    return jax.tree_util.tree_structure(_Step(0, 0, 0, 0, args[4], 0, 0, 0, 0, 0))
 
 
 def _compile_value(objective, param):

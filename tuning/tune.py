@@ -15,6 +15,7 @@ import numpy as np
 from ladrc_jax.errors import InputError
 from ladrc_jax.value_cache import cached
 from tuning.cache import memoised
+from tuning.fit import DEFAULT_PATIENCE
 
 __all__ = [
     "SEARCH_FACTOR",
@@ -117,18 +118,19 @@ def tune(
     mode: str,
     starts: int = 1,
     seed: int = 0,
+    patience=DEFAULT_PATIENCE,
     **kw,
 ):
     """Tune from ``start``: ``tuning.fit.fit`` for one start, ``tuning.multistart`` for
-    ``starts`` > 1 (its rollout count per start). ``kw``: checkpoint, checkpoint_every,
-    resume, callback, meta, stage. Returns (``History`` of the (best) start, ``MultiStart``
-    or None)."""
+    ``starts`` > 1 (its rollout count per start), with ``default_optimizer(lr, patience)``.
+    ``kw``: checkpoint, checkpoint_every, resume, callback, meta, stage. Returns
+    (``History`` of the (best) start, ``MultiStart`` or None)."""
     import jax.numpy as jnp
 
     from tuning.fit import default_optimizer, fit
 
     gains = type(start.gains)(*(jnp.asarray(f) for f in start.gains))
-    opt = default_optimizer(lr)
+    opt = default_optimizer(lr, patience=patience)
     if starts == 1:
         return fit(
             problem.objective,
@@ -181,8 +183,10 @@ def search_baseline(problem: Problem, start: Start, method: str, budget: float, 
     ), param
 
 
-def tune_pid(problem: Problem, gains, *, lr: float, iterations: int, mode: str, source="") -> dict:
-    """Tuned PID from ``gains`` on the same objective, constraints and iteration budget:
+def tune_pid(problem: Problem, gains, *, lr: float, iterations: int, mode: str, source="",
+             patience=DEFAULT_PATIENCE) -> dict:
+    """Tuned PID from ``gains`` on the same objective, constraints, iteration budget and
+    step sizes:
     {"final", "design", "constraints", "iterations", "rollouts"}, or {"error": text} when
     no feasible PID start is found."""
     from tuning.report import design_summary
@@ -192,7 +196,8 @@ def tune_pid(problem: Problem, gains, *, lr: float, iterations: int, mode: str, 
         start = feasible_start(problem, "pid", gains, "refuse", source)
     except InputError as e:  # reported; the LADRC run stands
         return {"error": f"pid: {e}"}
-    hist, _ = tune(problem, start, lr=lr, iterations=iterations, mode=mode)
+    hist, _ = tune(problem, start, lr=lr, iterations=iterations, mode=mode,
+                   patience=patience)
     obj, final = problem.objective, hist.final_gains
     return {
         "final": side(obj, start.param, final),

@@ -30,7 +30,9 @@ class Outcome(NamedTuple):
     base, sparam : search baseline and its box (None).  front, rfront : Pareto and
     robustness fronts (None).  pid : tuned-PID dict (None).  design : {"paper", "final"}.
     figures : names of the figures written.  baseline_skipped : why the requested search
-    baseline could not run (None: it ran, or none was requested).
+    baseline could not run (None: it ran, or none was requested).  lr_patience : accepted
+    iterations without progress before the step size halves (None: constant;
+    ``tuning.fit.default_optimizer``).
     """
 
     controller: str
@@ -51,6 +53,7 @@ class Outcome(NamedTuple):
     design: dict
     figures: list
     baseline_skipped: str | None = None
+    lr_patience: int | None = None
 
 
 def side(objective, param, gains) -> dict:
@@ -212,6 +215,7 @@ def build_report(o: Outcome) -> dict:
                 for k, v in arm._asdict().items()
             },
             "lr": o.lr,
+            "lr_patience": o.lr_patience,
             "seed": o.seed,
             "resumed": bool(o.resumed),
             "dtype": str(np.asarray(hist.theta).dtype),
