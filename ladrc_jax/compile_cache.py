@@ -19,8 +19,8 @@ the feasible start) and the traced programs of the tuning run (``ladrc_jax.progr
 what this cache cannot keep, since tracing precedes its lookup) in its subdirectory
 ``values`` (``ladrc_jax.value_cache``); the same opt-out turns them off.
 
-The directory grows with every distinct program (a few hundred kB to a few MB each); it can
-be deleted at any time.
+The directory grows with every distinct program (a few kB to a few MB each; the default
+``tune`` writes about 230 files, 7 MB); it can be deleted at any time.
 """
 
 from __future__ import annotations
@@ -38,7 +38,9 @@ __all__ = [
 ]
 
 CACHE_ENV = "LADRC_JAX_CACHE"
-MIN_COMPILE_TIME_S = 0.1  # programs that compile faster are not written
+# every program is written: a run dispatches a few hundred small programs (eager setup:
+# input gains, envelopes, metrics), each compiled in 5-20 ms and read back in about 1 ms
+MIN_COMPILE_TIME_S = 0.0
 VALUES_SUBDIR = "values"  # ladrc_jax.value_cache's directory inside the cache directory
 
 
