@@ -11,7 +11,9 @@ import shutil
 import tempfile
 
 import jax
+import pytest
 
+from ladrc_jax import value_cache as vc
 from ladrc_jax.compile_cache import CACHE_ENV, enable_compilation_cache
 
 jax.config.update("jax_enable_x64", True)
@@ -26,3 +28,15 @@ enable_compilation_cache(_CACHE)
 def pytest_unconfigure(config):
     if not _WORKER:
         shutil.rmtree(_CACHE, ignore_errors=True)
+
+
+@pytest.fixture
+def values_dir(tmp_path):
+    """The value cache (``ladrc_jax.value_cache``, and with it the stored programs) on in
+    ``tmp_path / "values"`` for one test; the setting before it is restored."""
+    before = vc.value_cache_dir()
+    yield vc.enable_value_cache(tmp_path / "values")
+    if before is None:
+        vc.disable_value_cache()
+    else:
+        vc.enable_value_cache(before)

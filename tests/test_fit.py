@@ -96,18 +96,15 @@ def test_fit_lowers_the_objective_and_records_the_history(problem):
     np.testing.assert_allclose(np.asarray(g3.wo), h.gains.wo[3], rtol=1e-12)
 
 
-def test_the_iteration_runs_from_a_stored_program_with_the_same_numbers(problem, tmp_path):
+def test_the_iteration_runs_from_a_stored_program_with_the_same_numbers(problem, values_dir):
     obj, p, lim = problem
-    runs, before = {}, vc.value_cache_dir()  # a command-line test may have turned it on
-    try:
-        for where in ("traced here", "stored"):
-            tuning_cache.clear()  # no compiled step kept from an earlier run in the process
-            vc.enable_value_cache(tmp_path) if where == "stored" else vc.disable_value_cache()
-            runs[where] = fit(obj, LAD, steps=3, param=p, limit=lim, mode="forward")
-    finally:
-        vc.enable_value_cache(before) if before else vc.disable_value_cache()
-        tuning_cache.clear()
-    assert len(list(tmp_path.glob("fit-step-*.jaxexport"))) == 1
+    runs = {}
+    for where in ("traced here", "stored"):
+        tuning_cache.clear()  # no compiled step kept from an earlier run in the process
+        vc.enable_value_cache(values_dir) if where == "stored" else vc.disable_value_cache()
+        runs[where] = fit(obj, LAD, steps=3, param=p, limit=lim, mode="forward")
+    tuning_cache.clear()
+    assert len(list(values_dir.glob("fit-step-*.jaxexport"))) == 1
     for field in ("objective", "theta", "grad_norm", "radius"):
         np.testing.assert_array_equal(getattr(runs["stored"], field),
                                       getattr(runs["traced here"], field))

@@ -17,16 +17,6 @@ class State(NamedTuple):
     n: object
 
 
-@pytest.fixture
-def cache(tmp_path):
-    before = vc.value_cache_dir()
-    yield vc.enable_value_cache(tmp_path / "values")
-    if before is None:
-        vc.disable_value_cache()
-    else:
-        vc.enable_value_cache(before)
-
-
 def _counting(scale):
     """fn(state, w) -> (State, scalar), counting its traces."""
     traces = []
@@ -48,15 +38,15 @@ def _args(n=5):
     return State(x, jnp.zeros((), jnp.int32)), jnp.arange(n, dtype=jnp.float32) / 7
 
 
-def _programs(cache):
-    return sorted(p.name for p in cache.glob(f"*{SUFFIX}"))
+def _programs(values_dir):
+    return sorted(p.name for p in values_dir.glob(f"*{SUFFIX}"))
 
 
-def test_a_later_process_reads_the_program_instead_of_tracing_it(cache):
+def test_a_later_process_reads_the_program_instead_of_tracing_it(values_dir):
     fn, traces = _counting(3.0)
     expected = jax.jit(fn)(*_args())
     first = cached_jit("toy", ("toy", 3.0), fn, _tree)(*_args())
-    assert len(_programs(cache)) == 1
+    assert len(_programs(values_dir)) == 1
     again, traces_again = _counting(3.0)  # a new process: a new function object
     second = cached_jit("toy", ("toy", 3.0), again, _tree)(*_args())
     assert traces_again == []
@@ -68,41 +58,41 @@ def test_a_later_process_reads_the_program_instead_of_tracing_it(cache):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_other_inputs_or_shapes_are_other_programs(cache):
+def test_other_inputs_or_shapes_are_other_programs(values_dir):
     fn, _ = _counting(3.0)
     cached_jit("toy", ("toy", 3.0), fn, _tree)(*_args())
     cached_jit("toy", ("toy", 4.0), _counting(4.0)[0], _tree)(*_args())
     call = cached_jit("toy", ("toy", 3.0), fn, _tree)
     call(*_args(7))
-    assert len(_programs(cache)) == 3
+    assert len(_programs(values_dir)) == 3
     y4 = cached_jit("toy", ("toy", 4.0), _counting(4.0)[0], _tree)(*_args())[1]
     y3 = call(*_args())[1]
     assert float(y4) != float(y3)
 
 
-def test_no_file_without_a_value_or_without_the_cache(cache, tmp_path):
+def test_no_file_without_a_value_or_without_the_cache(values_dir, tmp_path):
     fn, traces = _counting(3.0)
     got = cached_jit("toy", ("toy", lambda: 0), fn, _tree)(*_args())  # a function: no value
-    assert _programs(cache) == [] and len(traces) == 1
+    assert _programs(values_dir) == [] and len(traces) == 1
     np.testing.assert_array_equal(np.asarray(got[1]), np.asarray(jax.jit(fn)(*_args())[1]))
     vc.disable_value_cache()
     cached_jit("toy", ("toy", 3.0), fn, _tree)(*_args())
     assert list(tmp_path.rglob(f"*{SUFFIX}")) == []
 
 
-def test_a_damaged_file_is_traced_again_and_replaced(cache):
+def test_a_damaged_file_is_traced_again_and_replaced(values_dir):
     fn, _ = _counting(3.0)
     cached_jit("toy", ("toy", 3.0), fn, _tree)(*_args())
-    (path,) = cache.glob(f"*{SUFFIX}")
+    (path,) = values_dir.glob(f"*{SUFFIX}")
     path.write_bytes(b"not a program")
     again, traces = _counting(3.0)
     got = cached_jit("toy", ("toy", 3.0), again, _tree)(*_args())
     assert len(traces) == 1 and path.stat().st_size > 100
     np.testing.assert_array_equal(np.asarray(got[1]), np.asarray(jax.jit(fn)(*_args())[1]))
-    assert not [p for p in cache.iterdir() if p.name.endswith(".tmp")]
+    assert not [p for p in values_dir.iterdir() if p.name.endswith(".tmp")]
 
 
-def test_an_output_tree_that_is_not_the_function_s_is_refused(cache):
+def test_an_output_tree_that_is_not_the_function_s_is_refused(values_dir):
     fn, _ = _counting(3.0)
     with pytest.raises(TypeError, match="out_tree"):
         cached_jit("toy", ("toy", 3.0), fn, lambda args: jax.tree_util.tree_structure(0))(

@@ -19,16 +19,6 @@ class Pair(NamedTuple):
     b: object
 
 
-@pytest.fixture
-def cache(tmp_path):
-    before = vc.value_cache_dir()
-    yield vc.enable_value_cache(tmp_path / "values")
-    if before is None:
-        vc.disable_value_cache()
-    else:
-        vc.enable_value_cache(before)
-
-
 def _counting(value):
     calls = []
 
@@ -47,32 +37,32 @@ def test_off_builds_every_time():
     assert len(calls) == 2
 
 
-def test_second_call_reads_the_file_bit_identical(cache):
+def test_second_call_reads_the_file_bit_identical(values_dir):
     value = Pair(jnp.asarray([1.0, np.pi, -1e-300]), jnp.arange(3, dtype=jnp.int32))
     build, calls = _counting(value)
     first = vc.cached("t", ("x", np.arange(4.0)), build, Pair)
     second = vc.cached("t", ("x", np.arange(4.0)), build, Pair)
-    assert len(calls) == 1 and len(list(cache.glob("t-*.npz"))) == 1
+    assert len(calls) == 1 and len(list(values_dir.glob("t-*.npz"))) == 1
     assert type(second) is Pair
     for f in Pair._fields:
         x, y = np.asarray(getattr(first, f)), np.asarray(getattr(second, f))
         assert x.dtype == y.dtype and x.tobytes() == y.tobytes()
     # another value of the inputs is another entry
     vc.cached("t", ("x", np.arange(4.0) + 1e-12), build, Pair)
-    assert len(calls) == 2 and len(list(cache.glob("t-*.npz"))) == 2
+    assert len(calls) == 2 and len(list(values_dir.glob("t-*.npz"))) == 2
 
 
-def test_a_damaged_file_is_rebuilt_and_replaced(cache):
+def test_a_damaged_file_is_rebuilt_and_replaced(values_dir):
     build, calls = _counting(Pair(jnp.ones(2), jnp.ones(2)))
     vc.cached("t", (3,), build, Pair)
-    (path,) = cache.glob("t-*.npz")
+    (path,) = values_dir.glob("t-*.npz")
     path.write_bytes(b"not an npz")
     again = vc.cached("t", (3,), build, Pair)
     assert len(calls) == 2 and np.array_equal(again.a, [1.0, 1.0])
     assert vc.cached("t", (3,), build, Pair) is not None and len(calls) == 2  # replaced
 
 
-def test_a_file_of_another_kind_is_not_read(cache):
+def test_a_file_of_another_kind_is_not_read(values_dir):
     class Other(NamedTuple):
         a: object
 
@@ -81,20 +71,20 @@ def test_a_file_of_another_kind_is_not_read(cache):
     assert type(vc.cached("t", (4,), build, Pair)) is Pair and calls == [1]
 
 
-def test_inputs_without_a_value_and_failed_builds_store_nothing(cache):
+def test_inputs_without_a_value_and_failed_builds_store_nothing(values_dir):
     build, calls = _counting(Pair(jnp.ones(1), jnp.ones(1)))
     vc.cached("t", (lambda x: x,), build, Pair)  # a function's identity differs per process
-    assert not any(cache.iterdir())
+    assert not any(values_dir.iterdir())
 
     def fails():
         raise ValueError("no")
 
     with pytest.raises(ValueError):
         vc.cached("t", (5,), fails, Pair)
-    assert not any(cache.iterdir())  # no file, no temporary left
+    assert not any(values_dir.iterdir())  # no file, no temporary left
 
 
-def test_the_library_source_is_part_of_the_key(cache, monkeypatch):
+def test_the_library_source_is_part_of_the_key(values_dir, monkeypatch):
     build, calls = _counting(Pair(jnp.ones(1), jnp.ones(1)))
     vc.cached("t", (6,), build, Pair)
     monkeypatch.setitem(vc._STATE, "source", "an edited library")
@@ -102,13 +92,13 @@ def test_the_library_source_is_part_of_the_key(cache, monkeypatch):
     assert len(calls) == 2
 
 
-def test_the_reference_read_back_is_the_planned_one(cache):
+def test_the_reference_read_back_is_the_planned_one(values_dir):
     plan = TUNING_SHORT_PLAN
     vc.disable_value_cache()
     planned = lj.octagon_reference(plan=plan)
-    vc.enable_value_cache(cache)
+    vc.enable_value_cache(values_dir)
     lj.octagon_reference(plan=plan)
-    assert len(list(cache.glob("octagon_reference-*.npz"))) == 1
+    assert len(list(values_dir.glob("octagon_reference-*.npz"))) == 1
     read = lj.octagon_reference(plan=plan)
     for f in planned._fields:
         assert np.asarray(getattr(read, f)).tobytes() == np.asarray(getattr(planned, f)).tobytes()
