@@ -38,7 +38,7 @@ SUFFIX = ".jaxexport"
 LEAF = jax.tree_util.tree_structure(0)  # the output tree of a function returning one array
 
 
-def cached_jit(tag: str, inputs, fn: Callable, out_tree: Callable) -> Callable:
+def cached_jit(tag: str, inputs, fn: Callable, out_tree) -> Callable:
     """``jax.jit(fn)``, its program read from or written to disk (module docstring).
 
     Parameters
