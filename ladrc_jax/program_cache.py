@@ -20,7 +20,8 @@ user's optax transformation) give no digest, and ``cached_jit`` is ``jax.jit(fn)
 Policy: the files live in the value cache's directory (``ladrc_jax.value_cache``; on with
 the command line's compilation cache, off with ``LADRC_JAX_CACHE=0``). A file that cannot
 be read or deserialised is traced again and replaced; one that cannot be written leaves the
-run as it is.
+run as it is; a function that ``jax.export`` cannot store (a host callback, a custom call
+without a stable ABI) is ``jax.jit(fn)``.
 """
 
 from __future__ import annotations
@@ -79,9 +80,13 @@ def _program(tag, inputs, fn, out_tree, args, sig):
     path = directory / f"{tag.replace(' ', '-')}-{key}{SUFFIX}"
     exported = _read(path)
     if exported is None:
-        exported = _export(fn, out_tree, args)
         try:
-            atomic_write(path, lambda f: f.write(exported.serialize()), mode="wb")
+            exported = _export(fn, out_tree, args)
+            data = exported.serialize()
+        except (ValueError, NotImplementedError):  # a program jax.export cannot store (host
+            return None  # callbacks, custom calls without a stable ABI): plain jax.jit
+        try:
+            atomic_write(path, lambda f: f.write(data), mode="wb")
         except OSError:  # a full or read-only disk: the program is still good
             pass
     # one placement for every call: arguments fresh from numpy (uncommitted) and outputs of

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ladrc_jax import value_cache as vc
-from ladrc_jax.program_cache import SUFFIX, cached_jit
+from ladrc_jax.program_cache import LEAF, SUFFIX, cached_jit
 
 
 class State(NamedTuple):
@@ -78,6 +78,18 @@ def test_no_file_without_a_value_or_without_the_cache(values_dir, tmp_path):
     vc.disable_value_cache()
     cached_jit("toy", ("toy", 3.0), fn, _tree)(*_args())
     assert list(tmp_path.rglob(f"*{SUFFIX}")) == []
+
+
+def test_a_function_that_cannot_be_stored_runs_as_jit(values_dir):
+    def fn(x):  # a host callback: jax.export cannot serialise it
+        twice = jax.pure_callback(lambda a: np.asarray(a) * 2, jax.ShapeDtypeStruct(
+            x.shape, x.dtype), x)
+        return twice + 1
+
+    x = jnp.arange(3, dtype=jnp.float32)
+    np.testing.assert_array_equal(np.asarray(cached_jit("cb", ("cb",), fn, LEAF)(x)),
+                                  [1.0, 3.0, 5.0])
+    assert _programs(values_dir) == []
 
 
 def test_a_damaged_file_is_traced_again_and_replaced(values_dir):
