@@ -10,7 +10,15 @@ import os
 import shutil
 import tempfile
 
-import jax
+# compile at LLVM's lowest optimisation level: the suite is mostly compilation (a fresh cache
+# per session; 362 s instead of 432-486 s on 2 cores). The subprocesses the tests start
+# (command line, notebooks) inherit it. The code rounds differently (float32 results move in
+# their last digits); the tests pass at either level (README)
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + " --xla_backend_optimization_level=0").strip()
+
+import jax  # noqa: E402
 import pytest
 
 from ladrc_jax import value_cache as vc
