@@ -51,8 +51,7 @@ import numpy as np
 import optax
 
 from ladrc_jax.errors import InputError
-from ladrc_jax.program_cache import cached_jit
-from tuning.cache import memoised
+from tuning.cache import memoised, memoised_program
 from tuning.checkpoint import (
     remove_stale_temporaries,
 )
@@ -295,9 +294,9 @@ def compile_step(objective, param, mode, limit, optimizer):
                          jax.tree_util.tree_map(pick, state_try, opt_state),
                          jnp.where(ok, jnp.minimum(2.0 * scale, 1.0), 0.5 * scale), ok,
                          jnp.linalg.norm(g_new, axis=-1), v, r)
-        inputs = (objective, param, mode, limit, _optimizer_value(optimizer))
-        return cached_jit("fit-step", inputs, step, _step_tree)
-    return memoised("fit step", (objective, param, mode, limit, optimizer), build)
+        return step
+    inputs = (objective, param, mode, limit, _optimizer_value(optimizer))
+    return memoised_program("fit step", inputs, build, _step_tree)
 
 
 def _step_tree(args):
