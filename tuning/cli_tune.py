@@ -176,9 +176,6 @@ def run(args) -> int:
 
 
 def _run(args, bar, t0) -> int:
-    import matplotlib
-
-    matplotlib.use("Agg")
     import ladrc_jax as lj
     from ladrc_jax.cli import UsageError
     from ladrc_jax.cli_files import arm_from_args, reference_from_args, start_gains
@@ -186,7 +183,6 @@ def _run(args, bar, t0) -> int:
     from tuning import tune_report as tr
     from tuning.constraints import ConstraintError
     from tuning.objective import TUNING_PLAN, ObjectiveConfig
-    from tuning.report import write_report
 
     out = Path(args.out)
     ckpt = out / CHECKPOINT
@@ -232,6 +228,8 @@ def _run(args, bar, t0) -> int:
     bar.close()
     report["gains_file"] = "gains.toml"  # the final gains; loads with --gains DIR/gains.toml
     report["wall_time_s"] = time.perf_counter() - t0
+    from tuning.report import write_report
+
     lj.save_gains(out / "gains.toml", hist.final_gains, header=f"ladrc-jax tune: final"
                   f" {args.controller} gains (objective {report['final']['objective']:.6g})")
     write_report(out, report)
@@ -261,7 +259,11 @@ def _constraints(args):
 
 def _outcome(args, arm, problem, start, init, pid, hist, multi, out, stage):
     """Baseline, fronts, tuned PID, design summaries and figures of a finished fit;
-    ``stage(text)`` names each as it begins (the progress display)."""
+    ``stage(text)`` names each as it begins (the progress display). Matplotlib is imported
+    here, after the iterations, not before the first (0.5 s)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
     from ladrc_jax.errors import InputError
     from tuning import report as rp
     from tuning import tune as tn
