@@ -386,13 +386,58 @@ def _guarded(arm, loop_step, params, update, diverge_threshold: float):
     return body
 
 
+def _length(xs) -> int:
+    return jax.tree_util.tree_leaves(xs)[0].shape[0]
+
+
+def _per_step_params(arm, loop_step, update, diverge_threshold: float):
+    """``jax.checkpoint`` ed scan body over (StepInput, params): the loop parameters come in
+    with every step (``_tile``), so reverse mode returns their cotangent per step and sums
+    the steps pairwise instead of adding each step's into one running float32 sum."""
+    def body(carry, inp):
+        x, params = inp
+        return _guarded(arm, loop_step, params, update, diverge_threshold)(carry, x)
+    return jax.checkpoint(body)
+
+
+def _tile(tree, n: int):
+    """``tree``'s leaves repeated along a new leading axis of length ``n``; the cotangent of
+    the copies is summed pairwise (error growing with log2 n, not n)."""
+    return jax.tree_util.tree_map(lambda a: _tile_leaf(a, n), tree)
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(1,))
+def _tile_leaf(a, n: int):
+    return jnp.broadcast_to(a, (n, *jnp.shape(a)))
+
+
+def _tile_fwd(a, n):
+    return _tile_leaf(a, n), None
+
+
+def _tile_bwd(n, _, ct):
+    return (_pairwise_sum(ct),)
+
+
+def _pairwise_sum(x):
+    """Sum over the leading axis as a binary tree of halves."""
+    while x.shape[0] > 1:
+        if x.shape[0] % 2:
+            x = jnp.concatenate([x, jnp.zeros_like(x[:1])])
+        x = x[0::2] + x[1::2]
+    return x[0]
+
+
+_tile_leaf.defvjp(_tile_fwd, _tile_bwd)
+
+
 def _segmented_scan(body, carry, xs, segment: int):
     """Final carry of ``lax.scan(body, carry, xs)`` run as ``jax.checkpoint`` ed segments of
     ``segment`` steps (an outer scan over segments, then the remainder): reverse mode stores
     the carry once per segment and recomputes the segment's steps during the backward pass,
     so its memory grows with n / segment + segment instead of n. Per-step outputs are not
     kept."""
-    n = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    n = _length(xs)
     m = n // segment
 
     step = jax.checkpoint(lambda c, x: (body(c, x)[0], None), prevent_cse=False)
@@ -443,7 +488,11 @@ def run_loop(
     options : LoopOptions
     remat : bool
         ``jax.checkpoint`` every step (reverse mode recomputes the step instead of storing
-        its intermediates).
+        its intermediates). Without ``segment``, the loop parameters are also passed in with
+        every step, so their cotangent is summed pairwise over the steps rather than in one
+        running sum: in float32 the tuning objective's reverse-mode gradient then errs by
+        2.6 % of its norm at the tuner's feasible start instead of 27 % (forward mode: 1.6 %;
+        ``benchmarks/bench_gradient_accuracy.py``), for 39 more floats stored per step.
     segment : int, optional
         Run as checkpointed segments of this many steps (``_segmented_scan``); the reducer's
         per-step outputs are then dropped.
@@ -479,10 +528,13 @@ def run_loop(
     else:
         params, plant0, ctrl0 = init(start.q, xs.noise[0], start.qd)
     carry0 = LoopCarry(plant0, ctrl0, jnp.array(False), jnp.array(-1))
-    body = _guarded(arm, loop_step, params, reducer.update, options.diverge_threshold)
-    if remat:
-        body = jax.checkpoint(body)
     start = (carry0, reducer.init(carry0))
+    if remat and segment is None:  # the parameters come with every step (_per_step_params)
+        body = _per_step_params(arm, loop_step, reducer.update, options.diverge_threshold)
+        xs = (xs, _tile(params, _length(xs)))
+    else:
+        body = _guarded(arm, loop_step, params, reducer.update, options.diverge_threshold)
+        body = jax.checkpoint(body) if remat else body
     if segment is None:
         (carry, acc), outs = jax.lax.scan(body, start, xs)
     else:

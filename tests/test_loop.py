@@ -83,3 +83,39 @@ def test_checkpointed_segments_compute_the_plain_scan():
     out = lj.simulate(ARM, LAD, ref, s)
     e2 = np.sum((np.asarray(out.x) - np.asarray(out.x_ref)) ** 2, axis=1)
     assert float(plain) == pytest.approx(e2.mean(), rel=1e-12)
+
+
+def test_the_per_step_checkpointed_scan_computes_the_plain_scan_and_its_gradient():
+    """remat=True (the tuner's reverse mode: parameters passed in with every step): the same
+    loss to the bit, and the reverse-mode gradient of the plain scan (float64)."""
+    ref = lj.octagon_reference(ARM, plan=SHORT_PLAN)
+    red = lj.loss_reducer(ref.t.shape[0], ref.x.dtype)
+    s = lj.scenario("payload")
+
+    def loss(wo, remat):
+        return lj.run_loop(ARM, LAD._replace(wo=wo), ref, s, red, remat=remat)
+
+    wo = jax.numpy.asarray(LAD.wo)
+    assert float(loss(wo, True)) == float(loss(wo, False))
+    g_remat, g_plain = (np.asarray(jax.grad(loss)(wo, r)) for r in (True, False))
+    assert np.all(g_plain != 0)
+    np.testing.assert_allclose(g_remat, g_plain, rtol=1e-9)
+
+
+def test_step_parameter_cotangents_are_summed_pairwise():
+    """The cotangent of parameters tiled over n steps is a pairwise sum: in float32 its
+    error against the exact (float64) sum is a small fraction of a running sum's."""
+    from ladrc_jax.loop import _tile
+
+    rng = np.random.default_rng(0)
+    n = 5000
+    w = (rng.normal(size=n) * 1e4 + 1.0).astype(np.float32)  # large terms, small total
+    p = jax.numpy.float32(1.0)
+    g = jax.grad(lambda a: jax.numpy.sum(_tile(a, n) * w))(p)
+    exact = np.sum(w.astype(np.float64))
+    running = np.float32(0)
+    for x in w:  # what a scan's accumulated cotangent does
+        running = np.float32(running + x)
+    assert g.dtype == np.float32
+    assert abs(float(g) - exact) < 0.1 * abs(float(running) - exact)
+    assert abs(float(g) - exact) < 1e-6 * np.sum(np.abs(w))

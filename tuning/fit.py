@@ -16,14 +16,18 @@ early when ``s`` falls below ``min_scale``.
 Gradient modes: ``"forward"`` (``jax.jacfwd``, one tangent per free coordinate, constant
 memory), ``"reverse"`` (``jax.value_and_grad`` with the rollout step under
 ``jax.checkpoint``), or ``"auto"``: both are compiled and timed once and the faster is used.
-Because forward mode is also the more accurate one in float32 (reverse-mode adjoints summed
-over thousands of steps lose digits), auto keeps forward mode unless reverse mode is faster by
-more than ``AUTO_REVERSE_MARGIN``.
+Forward mode is the more accurate one in float32 (against float64, the default objective's
+gradient errs by 1.6 % of its norm at the feasible start in forward mode, 2.6 % in reverse
+mode, whose loop parameters' cotangents are summed pairwise over the steps, see
+``ladrc_jax.run_loop``; ``benchmarks/bench_gradient_accuracy.py``), so auto keeps forward mode
+unless reverse mode is faster by more than ``AUTO_REVERSE_MARGIN``. For the default objective
+reverse mode is 3.4x faster per gradient on 2 cores, and ``ladrc-jax tune`` uses it by default.
 
 Rollout accounting: one objective value costs S rollouts (S scenarios); one gradient costs a
 fixed, documented number of rollouts per mode (``gradient_cost``): S (1 + n) in forward mode
 (n free coordinates: one primal and n tangents; measured 6.5-7.3 x the value for n = 6 on 2
-cores) and 4 S in reverse mode (measured 3.7-4.3 x). ``History.rollouts`` is the cumulative
+cores, 10.1 x for the constrained default objective) and 4 S in reverse mode (measured
+3.7-4.3 x; 2.8 x for the constrained default objective). ``History.rollouts`` is the cumulative
 count, so a search baseline can be given the same budget, and two identical runs count the
 same (``measure_costs`` still times both modes for ``mode="auto"``; the loop-margin
 evaluations of constrained tuning are not counted: they cost well under one rollout).
