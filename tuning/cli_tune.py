@@ -70,9 +70,10 @@ def register(subparsers) -> None:
                    help="with --pareto: random designs (x/÷ 3 around Table 1) on the tracking"
                    " vs envelope 1/Ms figure front.png (default: %(default)s)")
     add_file_options(p, gains=True)
-    p.add_argument("--mode", choices=("auto", "forward", "reverse"), default="forward",
-                   help="gradient mode (default: %(default)s; auto times both once and keeps"
-                   " the faster, so two runs may differ)")
+    p.add_argument("--mode", choices=("auto", "forward", "reverse"), default="reverse",
+                   help="gradient mode (default: %(default)s, every step checkpointed: 3x"
+                   " faster per iteration than forward's 6 tangents for the default run; auto"
+                   " times both once and keeps the faster, so two runs may differ)")
     c = p.add_argument_group(
         "loop constraints", "required over the operating envelope (theta2 along the tuning path"
         " x payload 0, 0.75, 1.5 kg and the set's) for every joint; enforced by a log barrier"
