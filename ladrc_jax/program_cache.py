@@ -2,7 +2,7 @@
 
 JAX's persistent compilation cache (``ladrc_jax.compile_cache``) keeps compiled executables,
 but every process still traces and lowers a program before the cache is consulted: for the
-tuning iteration (the forward-mode gradient of five rollouts and of the loop margins at 36
+tuning iteration (the gradient of five rollouts and of the loop margins at 36
 envelope points) that is 1.5-3.5 s of every ``ladrc-jax tune``. ``cached_jit(tag, inputs,
 fn, out_tree)`` returns a callable used like ``jax.jit(fn)``. On its first call with
 arguments of given shapes and dtypes it reads ``DIR/<tag>-<digest>.jaxexport`` and calls

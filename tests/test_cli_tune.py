@@ -250,3 +250,13 @@ def test_a_search_baseline_that_cannot_run_leaves_the_tuned_result(tmp_path, cap
     assert r["baseline_skipped"].startswith("random search: almost no candidate")
     assert r["final"]["objective"] < r["initial"]["objective"]
     assert "search baseline skipped: random search: almost no" in capsys.readouterr().out
+
+
+def test_the_default_gradient_mode_is_reverse():
+    """Reverse mode by default: 3.4x faster per gradient than forward mode's 6 tangents for
+    the default objective (README, Gradient mode); the other modes stay selectable."""
+    from ladrc_jax.cli import build_parser
+
+    parse = build_parser().parse_args
+    assert parse(["tune", "--out", "x"]).mode == "reverse"
+    assert parse(["tune", "--out", "x", "--mode", "forward"]).mode == "forward"
