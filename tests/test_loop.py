@@ -86,8 +86,9 @@ def test_checkpointed_segments_compute_the_plain_scan():
 
 
 def test_the_per_step_checkpointed_scan_computes_the_plain_scan_and_its_gradient():
-    """remat=True (the tuner's reverse mode: parameters passed in with every step): the same
-    loss to the bit, and the reverse-mode gradient of the plain scan (float64)."""
+    """remat=True (the tuner's reverse mode: parameters passed in with every step): the loss
+    and the reverse-mode gradient of the plain scan (float64; compiled differently, so equal
+    to rounding, not to the bit)."""
     ref = lj.octagon_reference(ARM, plan=SHORT_PLAN)
     red = lj.loss_reducer(ref.t.shape[0], ref.x.dtype)
     s = lj.scenario("payload")
@@ -95,10 +96,11 @@ def test_the_per_step_checkpointed_scan_computes_the_plain_scan_and_its_gradient
     def loss(wo, remat):
         return lj.run_loop(ARM, LAD._replace(wo=wo), ref, s, red, remat=remat)
 
+    vg = jax.jit(jax.value_and_grad(loss), static_argnums=1)
     wo = jax.numpy.asarray(LAD.wo)
-    assert float(loss(wo, True)) == float(loss(wo, False))
-    g_remat, g_plain = (np.asarray(jax.grad(loss)(wo, r)) for r in (True, False))
-    assert np.all(g_plain != 0)
+    (v_remat, g_remat), (v_plain, g_plain) = (vg(wo, r) for r in (True, False))
+    assert float(v_remat) == pytest.approx(float(v_plain), rel=1e-12)
+    assert np.all(np.asarray(g_plain) != 0)
     np.testing.assert_allclose(g_remat, g_plain, rtol=1e-9)
 
 
