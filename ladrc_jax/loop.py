@@ -492,7 +492,7 @@ def run_loop(
         every step, so their cotangent is summed pairwise over the steps rather than in one
         running sum: in float32 the tuning objective's reverse-mode gradient then errs by
         2.6 % of its norm at the tuner's feasible start instead of 27 % (forward mode: 1.6 %;
-        ``benchmarks/bench_gradient_accuracy.py``), for 39 more floats stored per step.
+        ``benchmarks/bench_gradient_accuracy.py``), for 39 more numbers stored per step (LADRC).
     segment : int, optional
         Run as checkpointed segments of this many steps (``_segmented_scan``); the reducer's
         per-step outputs are then dropped.
