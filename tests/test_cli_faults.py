@@ -149,9 +149,12 @@ def test_tune_signals_sigkill_sigterm_then_resume_equals_the_uninterrupted_run(t
     rng = np.random.default_rng(5)
     out = tmp_path / "split"
     ck = out / "checkpoint.npz"
-    # SIGINT before the first checkpoint: nothing saved, and the message says so
+    # SIGINT before the first checkpoint (at the progress line that precedes the start's
+    # evaluation; warm, the whole run can end within 3 s): nothing saved, and it says so
     proc = _tune(out)
-    time.sleep(3.0)
+    for line in proc.stderr:
+        if "compiling the" in line:
+            break
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130 and "nothing saved" in err and not ck.exists()
