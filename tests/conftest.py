@@ -8,21 +8,40 @@ removes it at the end."""
 
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 
-# compile at LLVM's lowest optimisation level: the suite is mostly compilation (a fresh cache
-# per session; 362 s instead of 432-486 s on 2 cores). The subprocesses the tests start
-# (command line, notebooks) inherit it. The code rounds differently (float32 results move in
-# their last digits); the tests pass at either level (README)
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + " --xla_backend_optimization_level=0").strip()
-
-import jax  # noqa: E402
 import pytest
 
-from ladrc_jax import value_cache as vc
-from ladrc_jax.compile_cache import CACHE_ENV, enable_compilation_cache
+
+# the suite is mostly compilation (a fresh cache per session), so it compiles fast rather
+# than well: at LLVM's lowest optimisation level (362 s instead of 432-486 s on 2 cores) and
+# with XLA's elemental fusion emitters instead of its MLIR ones (298 s instead of 373 s),
+# where this XLA has the option (an unknown XLA flag aborts the process, so a short
+# subprocess tries it first). The subprocesses the tests start (command line, notebooks)
+# and the xdist workers inherit the flags. The code may round differently (float32 results
+# move in their last digits); the tests pass with either setting (README)
+def _xla_accepts(flag: str) -> bool:
+    env = dict(os.environ, XLA_FLAGS=flag)
+    probe = [sys.executable, "-c", "import jax; jax.devices()"]
+    return subprocess.run(probe, env=env, capture_output=True).returncode == 0
+
+
+def _add_xla_flag(flag: str, probe: bool = False) -> None:
+    flags = os.environ.get("XLA_FLAGS", "")
+    name = flag.split("=")[0]
+    if name not in flags and (not probe or _xla_accepts(flag)):
+        os.environ["XLA_FLAGS"] = f"{flags} {flag}".strip()
+
+
+_add_xla_flag("--xla_backend_optimization_level=0")
+_add_xla_flag("--xla_cpu_use_fusion_emitters=false", probe=True)
+
+import jax  # noqa: E402
+
+from ladrc_jax import value_cache as vc  # noqa: E402
+from ladrc_jax.compile_cache import CACHE_ENV, enable_compilation_cache  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
