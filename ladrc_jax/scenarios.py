@@ -65,13 +65,18 @@ DEFAULT_PULSE = (0.5, 0.2)  # N m on joints 1, 2
 DEFAULT_PULSE_LEN = 0.3  # s
 
 
+def _defaults() -> dict:
+    """Every field off (``noise_key`` aside: ``_base`` puts a real key there)."""
+    return dict(payload=0.0, dist_t=np.zeros(0), dist_len=np.zeros(0),
+                dist_amp=np.zeros((0, 2)), noise_std=(0.0, 0.0), noise_key=None,
+                quant=(0.0, 0.0), u_max=(np.inf, np.inf), smooth_sat=0.0, viscous=(0.0, 0.0),
+                coulomb=(0.0, 0.0), friction_vel=0.01, mass_scale=(1.0, 1.0),
+                armature_scale=(1.0, 1.0))
+
+
 def _base(**kw) -> dict:
     f = jnp.result_type(float)
-    d = dict(payload=0.0, dist_t=np.zeros(0), dist_len=np.zeros(0), dist_amp=np.zeros((0, 2)),
-             noise_std=(0.0, 0.0), noise_key=jax.random.PRNGKey(0), quant=(0.0, 0.0),
-             u_max=(np.inf, np.inf), smooth_sat=0.0, viscous=(0.0, 0.0), coulomb=(0.0, 0.0),
-             friction_vel=0.01, mass_scale=(1.0, 1.0), armature_scale=(1.0, 1.0))
-    d.update(kw)
+    d = {**_defaults(), "noise_key": jax.random.PRNGKey(0), **kw}
     return {k: (_key(v) if k == "noise_key" else jnp.asarray(as_float_array(f"Scenario.{k}", v),
                                                               f))
             for k, v in d.items()}
@@ -186,8 +191,12 @@ def describe(s: Scenario) -> str:
 
 
 def descriptions(plan: OctagonPlan = OctagonPlan()) -> dict:
-    """{name: ``describe(scenario(name, plan=plan))``} for every name in ``SCENARIOS``."""
-    return {name: describe(scenario(name, plan=plan)) for name in SCENARIOS}
+    """{name: ``describe(scenario(name, plan=plan))``} for every name in ``SCENARIOS``.
+
+    Built from the plain values, without making JAX arrays (for ``--help`` texts: each JAX
+    array made outside a traced function costs a small compiled program)."""
+    return {name: describe(Scenario(**{**_defaults(), **fields}))
+            for name, fields in _named(plan).items()}
 
 
 # trailing shape of each field (K: the number of pulses, any)

@@ -113,6 +113,13 @@ def test_describe_names_what_each_scenario_switches_on():
         == "torque limit 2 N m (smooth tanh)"
 
 
+@pytest.mark.parametrize("plan", [lj.OctagonPlan(), lj.OctagonPlan(segment_time=0.7)])
+def test_descriptions_describe_the_scenarios_themselves(plan):
+    """The --help texts, built without JAX arrays, are what the scenarios' own arrays say."""
+    assert sc.descriptions(plan) == {
+        name: lj.describe_scenario(lj.scenario(name, plan=plan)) for name in lj.SCENARIOS}
+
+
 @pytest.mark.parametrize("start_ramp", [0.25, 0.0])
 def test_pulses_fall_where_the_reference_is_at_the_vertices_and_mid_edges(start_ramp):
     """The pulse times follow the plan's start ramp: at each corner pulse the reference rests
