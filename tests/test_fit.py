@@ -185,6 +185,11 @@ def test_mode_choice_and_argument_checks():
     with pytest.raises(ValueError, match="not finite at the start"):
         fit(CustomObjective(lambda g, w: jnp.sum(g.wc) * jnp.inf), LAD, steps=1,
             mode="forward", rollouts_per_grad=1.0)
+    # a start said to be checked that is outside the stability region still fails there
+    bare = StabilityLimit((lj.ArmParams(armature=(0.0, 0.0)),), 1e-3, "zoh")
+    with pytest.raises(ValueError, match="not finite at the start.*spectral radius"):
+        fit(quad, LAD, steps=1, mode="forward", limit=bare, on_unstable="checked",
+            rollouts_per_grad=1.0)
 
 
 def test_the_step_size_halves_at_each_plateau_of_the_objective_down_to_its_floor():

@@ -106,6 +106,16 @@ def test_unstable_start_is_refused_with_the_radii(bare_limit):
         check_start(p, bare_limit, LAD)
 
 
+def test_a_checked_start_is_only_checked_against_the_box(bare_limit):
+    """"checked": the caller already ran check_start (feasible_start did), so not again."""
+    p = parameterization(LAD)
+    assert check_start(p, bare_limit, LAD, on_unstable="checked") is LAD
+    with pytest.raises(ValueError, match="wc"):
+        check_start(p, bare_limit, LAD._replace(wc=LAD.wc * 1e3), on_unstable="checked")
+    with pytest.raises(ValueError, match="'refuse', 'project' or 'checked'"):
+        check_start(p, bare_limit, LAD, on_unstable="ignore")
+
+
 def test_unstable_start_is_projected_back_inside(bare_limit):
     p = parameterization(LAD)
     g = check_start(p, bare_limit, LAD, on_unstable="project")

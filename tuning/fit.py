@@ -521,7 +521,10 @@ def fit(objective: Objective, init, optimizer=None, steps: int = 200, *,
         loop constraints if it has them, else ``stability_limit(objective)`` for LADRC on an
         ``Objective``; none for PID or a custom objective) or None.
     on_unstable : a start outside the stability region is "refuse"d (ValueError) or
-        "project"ed back (``parameterization.project_stable``).
+        "project"ed back (``parameterization.project_stable``); "checked": ``init`` has
+        already been through ``parameterization.check_start`` with this ``param`` and
+        ``limit``, which then checks only the box (a start that is not feasible after all
+        still fails: its objective or gradient is not finite).
     rollouts_per_grad : cost of a gradient in rollouts; ``gradient_cost`` when None.
     checkpoint : path of the checkpoint file (None: no checkpoints).
     checkpoint_every : save every this many iterations.

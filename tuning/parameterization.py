@@ -414,7 +414,9 @@ def check_start(param: Parameterization, limit: StabilityLimit | None, gains,
 
     Parameters
     ----------
-    on_unstable : "refuse" (ValueError with the radii) or "project" (``project_stable``).
+    on_unstable : "refuse" (ValueError with the radii), "project" (``project_stable``) or
+        "checked": the gains are a result of this function for the same ``param`` and
+        ``limit`` (``tuning.tune.feasible_start``'s), so only the box is checked.
 
     With loop constraints (a ``tuning.constraints.MarginLimit``) an infeasible start is moved
     into the feasible set by ``tuning.constraints.restore`` (``ConstraintError`` if no
@@ -424,11 +426,12 @@ def check_start(param: Parameterization, limit: StabilityLimit | None, gains,
     -------
     The (possibly projected) gains.
     """
-    if on_unstable not in ("refuse", "project"):
-        raise InputError(f"on_unstable={on_unstable!r} is not allowed; choose 'refuse' or"
-                         " 'project'")
+    if on_unstable not in ("refuse", "project", "checked"):
+        raise InputError(f"on_unstable={on_unstable!r} is not allowed; choose 'refuse',"
+                         " 'project' or 'checked'")
     param.check_box(gains)
-    if limit is None or param.kind not in getattr(limit, "kinds", ("ladrc",)):
+    if (on_unstable == "checked" or limit is None
+            or param.kind not in getattr(limit, "kinds", ("ladrc",))):
         return gains
     if hasattr(limit, "constraints"):  # loop constraints: restore feasibility (no rollouts)
         from tuning.constraints import restore

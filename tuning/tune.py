@@ -140,7 +140,7 @@ def tune(
             param=start.param,
             mode=mode,
             limit=start.limit,
-            on_unstable="refuse",
+            on_unstable="checked",  # feasible_start checked it
             **kw,
         ), None
     from tuning.multistart import tune_starts
