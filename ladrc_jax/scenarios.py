@@ -77,8 +77,10 @@ def _defaults() -> dict:
 def _base(**kw) -> dict:
     f = jnp.result_type(float)
     d = {**_defaults(), "noise_key": jax.random.PRNGKey(0), **kw}
-    return {k: (_key(v) if k == "noise_key" else jnp.asarray(as_float_array(f"Scenario.{k}", v),
-                                                              f))
+    # converted on the host and transferred (jax.device_put): outside a traced function, a
+    # conversion by jnp.asarray is a small program to compile or load, one per shape
+    return {k: (_key(v) if k == "noise_key"
+                else jax.device_put(as_float_array(f"Scenario.{k}", v).astype(f)))
             for k, v in d.items()}
 
 
@@ -94,7 +96,7 @@ def _key(value) -> jax.Array:
     if not ok:
         raise InputError(f"Scenario.noise_key={one_line(value)} is not allowed; expected a"
                          " uint32 key (jax.random.PRNGKey(seed))")
-    return jnp.asarray(arr, jnp.uint32)
+    return jax.device_put(arr.astype(np.uint32))
 
 
 def pulses(times, amplitude=DEFAULT_PULSE, duration=DEFAULT_PULSE_LEN) -> dict:
@@ -249,14 +251,20 @@ def check_scenario(s: Scenario, batch_shape: tuple | None = None) -> Scenario:
 def stack_scenarios(scenarios) -> Scenario:
     """Stack scenarios along a new leading axis for ``vmap``, padding pulse tables with zeros."""
     k = max(np.shape(s.dist_t)[-1] for s in scenarios)
+    concrete = is_concrete(scenarios)  # then padded and stacked on the host, transferred once
+    xp = np if concrete else jnp
 
     def pad(s: Scenario) -> Scenario:
         extra = k - np.shape(s.dist_t)[-1]
-        return s._replace(dist_t=jnp.pad(s.dist_t, (0, extra)),
-                          dist_len=jnp.pad(s.dist_len, (0, extra)),
-                          dist_amp=jnp.pad(s.dist_amp, ((0, extra), (0, 0))))
+        return s._replace(dist_t=xp.pad(xp.asarray(s.dist_t), (0, extra)),
+                          dist_len=xp.pad(xp.asarray(s.dist_len), (0, extra)),
+                          dist_amp=xp.pad(xp.asarray(s.dist_amp), ((0, extra), (0, 0))))
 
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[pad(s) for s in scenarios])
+    def stack(*xs):
+        out = xp.stack([xp.asarray(x) for x in xs])
+        return jax.device_put(out) if concrete else out
+
+    return jax.tree_util.tree_map(stack, *[pad(s) for s in scenarios])
 
 
 def disturbance(s: Scenario, t):
