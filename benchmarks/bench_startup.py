@@ -8,7 +8,10 @@ Each figure is the best of ``--repeat`` fresh processes (wall time from launch t
 the bare interpreter (the baseline every ratio is against), ``import numpy``, ``import
 ml_dtypes``, ``import jax``, ``import ladrc_jax.cli`` and ``ladrc-jax tune --help``. With
 ``--also DIR`` the same rows are measured a second time with DIR first on ``sys.path``
-(e.g. ``pip install --no-deps --target /tmp/mld070 ml_dtypes==0.7.0``), side by side.
+(e.g. ``pip install --no-deps --target /tmp/mld070 ml_dtypes==0.7.0``, or another checkout
+of this repository), side by side. The processes run in DIR, or in the temporary directory
+without ``--also``: ``python -c`` puts its working directory first on ``sys.path``, so a
+checkout there would shadow DIR.
 Time to the first tuning iteration is in ``bench_tune.py``.
 """
 
@@ -18,6 +21,7 @@ import argparse
 import os
 import subprocess
 import sys
+import tempfile
 import time
 
 ROWS = {
@@ -40,7 +44,7 @@ def best_of(code: str, repeat: int, path: str | None) -> tuple[float, str]:
     for _ in range(repeat):
         t0 = time.perf_counter()
         p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                           text=True, check=True)
+                           text=True, check=True, cwd=path or tempfile.gettempdir())
         best = min(best, time.perf_counter() - t0)
         out = p.stdout
     return best, out
