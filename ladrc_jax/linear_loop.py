@@ -21,6 +21,14 @@
   The controller also stores the previous torque, ``u_{k-1} = K z_{k-1}``; that extra state
   only adds an eigenvalue 0, so it is left out.
 
+Eigenvalues are computed by ``eigenvalues``: ``jnp.linalg.eigvals`` of one matrix, which under
+``vmap`` runs once per matrix instead of once on the batch. On CPU, JAX's batched LAPACK
+eigenvalue kernel spreads a large batch over XLA's intra-op thread pool from inside a worker
+of that pool and waits for it; two such kernels running at once (two devices, two threads,
+or XLA's concurrent scheduling of independent thunks) can hold every worker of a 2-core
+machine while they wait, and the process then hangs at 0 % CPU (seen with 32 tuning starts
+sharded over two host devices). One matrix at a time costs about 2 µs more per matrix.
+
 ``closed_loop_eigenvalues`` and ``spectral_radius`` take the same arguments (pure ``jnp``:
 ``jit`` and ``vmap`` go through ``wc, wo, b0, b`` and ``dt``). ``stability_radius`` applies
 them to the arm: per joint it uses the true input gain ``b = diag(M(q)^-1)``
@@ -47,6 +55,7 @@ __all__ = [
     "PLANTS",
     "OCTAGON_THETA2",
     "linear_closed_loop",
+    "eigenvalues",
     "closed_loop_eigenvalues",
     "spectral_radius",
     "spectral_abscissa",
@@ -138,6 +147,13 @@ def linear_closed_loop(wc, wo, b0, b, dt=None, eso="zoh", alpha=(3.0, 3.0, 1.0),
     return _discrete_matrix(wc, wo, b0, b, dt, eso, alpha, plant)
 
 
+@jax.custom_batching.sequential_vmap
+def eigenvalues(A):
+    """``jnp.linalg.eigvals(A)`` of one (n, n) matrix, complex (n,); batched by ``vmap`` as a
+    loop over the matrices (module docstring: the batched CPU kernel can deadlock)."""
+    return jnp.linalg.eigvals(A)
+
+
 def closed_loop_eigenvalues(
     wc, wo, b0, b, dt=None, eso="zoh", alpha=(3.0, 3.0, 1.0), plant="exact"
 ):
@@ -145,7 +161,7 @@ def closed_loop_eigenvalues(
 
     Continuous (``dt=None``): poles in the s-plane (1/s); discrete: in the z-plane.
     """
-    return jnp.linalg.eigvals(linear_closed_loop(wc, wo, b0, b, dt, eso, alpha, plant))
+    return eigenvalues(linear_closed_loop(wc, wo, b0, b, dt, eso, alpha, plant))
 
 
 def spectral_radius(wc, wo, b0, b, dt=None, eso="zoh", alpha=(3.0, 3.0, 1.0), plant="exact"):

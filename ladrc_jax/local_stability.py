@@ -17,6 +17,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from ladrc_jax.errors import InputTypeError
+from ladrc_jax.linear_loop import eigenvalues
 from ladrc_jax.params import LADRCGains
 from ladrc_jax.run_errors import inverse_dynamics_torque
 
@@ -119,6 +120,6 @@ def _loop_radius(arm, gains, ref, samples, scenario, *, dt, integrator, substeps
         J = loop_jacobian(
             arm, gains, ref, k, scenario, dt=dt, integrator=integrator, substeps=substeps, eso=eso
         )
-        return jnp.max(jnp.abs(jnp.linalg.eigvals(J)))
+        return jnp.max(jnp.abs(eigenvalues(J)))
 
     return jax.vmap(one)(samples)

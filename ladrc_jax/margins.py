@@ -69,7 +69,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ladrc_jax.linear_loop import PLANTS  # noqa: F401  (re-exported)
+from ladrc_jax.linear_loop import (
+    PLANTS,  # noqa: F401  (re-exported)
+    eigenvalues,
+)
 from ladrc_jax.loop_models import (  # noqa: F401  (re-exported: the loop models)
     SISO,
     Loop,
@@ -205,7 +208,7 @@ def noise_gain(ctrl: SISO, plant: SISO):
     lhs = jnp.eye(n * n, dtype=A.dtype) - jnp.kron(A, A)
     W = jnp.linalg.solve(lhs, jnp.outer(B, B).reshape(-1)).reshape(n, n)
     h2 = D**2 + C @ W @ C
-    stable = jnp.max(jnp.abs(jnp.linalg.eigvals(jax.lax.stop_gradient(cl.A)))) < 1.0
+    stable = jnp.max(jnp.abs(eigenvalues(jax.lax.stop_gradient(cl.A)))) < 1.0
     return jnp.where(stable & (h2 >= 0), jnp.sqrt(jnp.where(h2 >= 0, h2, 0.0)), jnp.inf)
 
 
@@ -286,7 +289,7 @@ def loop_margins(ctrl: SISO, plant: SISO, dt, n_grid: int = N_GRID,
     """``Margins`` of the loop L = -C P (module docstring); pure jnp, vmappable."""
     loop = make_loop(ctrl, plant, dt)
     # the radius decides stability only: no derivative (eig has none in reverse mode)
-    radius = jnp.max(jnp.abs(jnp.linalg.eigvals(
+    radius = jnp.max(jnp.abs(eigenvalues(
         jax.lax.stop_gradient(closed_loop_ss(ctrl, plant).A))))
     fixed = jax.lax.stop_gradient(loop)
     m = margins_from_response(partial(loop_value, loop), dt, radius, n_grid, decades,
@@ -464,7 +467,7 @@ def coupled_margins(gains, arm, q, dt, eso: str = "zoh", n_grid: int = N_GRID) -
                                                )[..., 0])
 
         A_cl = A + jnp.outer(B, -C)  # v = -(output) = u_open
-        radius = jnp.max(jnp.abs(jnp.linalg.eigvals(A_cl)))
+        radius = jnp.max(jnp.abs(eigenvalues(A_cl)))
         m = margins_from_response(resp, dt, radius, n_grid)
         out.append(m._replace(noise_to_torque=jnp.asarray(jnp.nan, m.ms.dtype)))
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *out)

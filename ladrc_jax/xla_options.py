@@ -12,7 +12,10 @@ this module first.
    scheduler, vmapped graphs of the loop-margin analysis (``ladrc_jax.margins``: many small
    independent searches side by side) were seen to deadlock at run time (compilation done,
    0 % CPU, never returning) in about 3 of 4 runs on a 2-core machine; with it off, none did
-   in 10. Rollouts, which run as one compiled loop, are not affected.
+   in 10. Rollouts, which run as one compiled loop, are not affected. A likely cause, found
+   later with two host devices: JAX's batched CPU eigenvalue kernel waits inside the thread
+   pool for work it put in the same pool (``ladrc_jax.linear_loop.eigenvalues`` now avoids
+   it); the option is kept, as running without it has not been tried again.
 
 Options already present in ``XLA_FLAGS`` are kept; ``LADRC_JAX_XLA_DEFAULTS=0`` disables all.
 Imported after JAX has run a computation (its backend exists), the options have no effect

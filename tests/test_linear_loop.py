@@ -2,6 +2,7 @@
 matrices, the library's own controller step and the arm's mass matrix."""
 
 import jax
+import jax.extend.core
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -165,3 +166,34 @@ def test_input_gains_are_the_diagonal_of_the_inverse_mass_matrix():
     np.testing.assert_allclose(
         ll.input_gain_range(arm, samples=61), np.stack([dense.min(0), dense.max(0)], 1), rtol=1e-12
     )
+
+
+def _eig_input_shapes(jaxpr):
+    """Input shapes of every ``eig`` equation in ``jaxpr`` and its sub-jaxprs."""
+    shapes = []
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "eig":
+            shapes.append(tuple(eqn.invars[0].aval.shape))
+        for sub in jax.extend.core.jaxprs_in_params(eqn.params):
+            shapes += _eig_input_shapes(sub)
+    return shapes
+
+
+def test_eigenvalues_are_computed_one_matrix_at_a_time_under_vmap():
+    """Batched, JAX's CPU eigenvalue kernel spreads the batch over XLA's thread pool from
+    inside it and waits; two at once hung a 2-core machine (32 tuning starts over two host
+    devices). ``eigenvalues`` loops instead: every eig sees one matrix, same values."""
+    A = np.random.default_rng(3).normal(size=(3, 4, 5, 5))
+    batched = jax.vmap(jax.vmap(ll.eigenvalues))
+    got = np.sort_complex(np.asarray(jax.jit(batched)(jnp.asarray(A))))
+    np.testing.assert_allclose(got, np.sort_complex(np.linalg.eigvals(A)), rtol=1e-10,
+                               atol=1e-12)
+    assert _eig_input_shapes(jax.make_jaxpr(batched)(A).jaxpr) == [(5, 5)]
+    assert _eig_input_shapes(jax.make_jaxpr(jax.vmap(jnp.linalg.eigvals))(A[0]).jaxpr) \
+        == [(4, 5, 5)]  # what it replaces: one eig of the whole batch
+    # forward-mode derivatives go through (the margins' barrier is differentiated that way)
+    s = jnp.asarray(1.3)
+    d = jax.jvp(lambda s: jnp.sum(jnp.abs(batched(A * s))), (s,), (jnp.ones(()),))[1]
+    d_ref = jax.jvp(lambda s: jnp.sum(jnp.abs(jnp.linalg.eigvals(A * s))), (s,),
+                    (jnp.ones(()),))[1]
+    np.testing.assert_allclose(d, d_ref, rtol=1e-10)
