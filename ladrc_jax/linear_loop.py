@@ -24,10 +24,11 @@
 Eigenvalues are computed by ``eigenvalues``: ``jnp.linalg.eigvals`` of one matrix, which under
 ``vmap`` runs once per matrix instead of once on the batch. On CPU, JAX's batched LAPACK
 eigenvalue kernel spreads a large batch over XLA's intra-op thread pool from inside a worker
-of that pool and waits for it; two such kernels running at once (two devices, two threads,
-or XLA's concurrent scheduling of independent thunks) can hold every worker of a 2-core
-machine while they wait, and the process then hangs at 0 % CPU (seen with 32 tuning starts
-sharded over two host devices). One matrix at a time costs about 2 µs more per matrix.
+of that pool and waits for it; two such kernels running at once can hold every worker of a
+2-core machine while they wait, and the process then hangs at 0 % CPU (seen with 32 tuning
+starts sharded over two host devices; two threads, or XLA scheduling independent kernels
+concurrently, can run two at once too). One matrix at a time costs about 2 µs more per
+matrix (2048 5 x 5 matrices: 11 ms against 7 ms).
 
 ``closed_loop_eigenvalues`` and ``spectral_radius`` take the same arguments (pure ``jnp``:
 ``jit`` and ``vmap`` go through ``wc, wo, b0, b`` and ``dt``). ``stability_radius`` applies
