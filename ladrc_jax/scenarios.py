@@ -256,12 +256,12 @@ def stack_scenarios(scenarios) -> Scenario:
 
     def pad(s: Scenario) -> Scenario:
         extra = k - np.shape(s.dist_t)[-1]
-        return s._replace(dist_t=xp.pad(xp.asarray(s.dist_t), (0, extra)),
-                          dist_len=xp.pad(xp.asarray(s.dist_len), (0, extra)),
-                          dist_amp=xp.pad(xp.asarray(s.dist_amp), ((0, extra), (0, 0))))
+        return s._replace(dist_t=xp.pad(s.dist_t, (0, extra)),
+                          dist_len=xp.pad(s.dist_len, (0, extra)),
+                          dist_amp=xp.pad(s.dist_amp, ((0, extra), (0, 0))))
 
     def stack(*xs):
-        out = xp.stack([xp.asarray(x) for x in xs])
+        out = xp.stack(xs)
         return jax.device_put(out) if concrete else out
 
     return jax.tree_util.tree_map(stack, *[pad(s) for s in scenarios])
