@@ -22,6 +22,13 @@ the command line's compilation cache, off with ``LADRC_JAX_CACHE=0``). A file th
 be read or deserialised is traced again and replaced; one that cannot be written leaves the
 run as it is; a function that ``jax.export`` cannot store (a host callback, a custom call
 without a stable ABI) is ``jax.jit(fn)``.
+
+Shards. With ``shards=d`` (d > 1) every argument and result is split along its leading axis
+over the first d local devices (``jax.shard_map`` over a one-axis mesh, ``SHARD_AXIS``):
+each device runs the program for its 1/d of the leading axis, and the stored program is the
+one for that shard's shapes, so it is the same file as an unsharded call with those shapes.
+Each row of the leading axis must be computed independently of the others (a vmapped
+function); the leading axis of every argument must divide by d.
 """
 
 from __future__ import annotations
@@ -33,13 +40,14 @@ import jax
 from ladrc_jax.io import atomic_write
 from ladrc_jax.value_cache import file_key, value_cache_dir
 
-__all__ = ["cached_jit", "LEAF"]
+__all__ = ["cached_jit", "LEAF", "SHARD_AXIS"]
 
 SUFFIX = ".jaxexport"
 LEAF = jax.tree_util.tree_structure(0)  # the output tree of a function returning one array
+SHARD_AXIS = "rows"  # the mesh axis of a sharded call
 
 
-def cached_jit(tag: str, inputs, fn: Callable, out_tree) -> Callable:
+def cached_jit(tag: str, inputs, fn: Callable, out_tree, shards: int = 1) -> Callable:
     """``jax.jit(fn)``, its program read from or written to disk (module docstring).
 
     Parameters
@@ -50,18 +58,21 @@ def cached_jit(tag: str, inputs, fn: Callable, out_tree) -> Callable:
     out_tree : the ``PyTreeDef`` of ``fn(*args)``, or ``out_tree(args)`` giving it (a stored
         program returns flat leaves; this rebuilds its output without tracing ``fn``);
         ``LEAF`` for a function returning one array.
+    shards : devices to split the leading axis over (module docstring); 1: one device.
     """
     if isinstance(out_tree, jax.tree_util.PyTreeDef):
         out_tree = (lambda tree: lambda args: tree)(out_tree)
-    jitted = jax.jit(fn)
+    mesh = _mesh(shards)
+    jitted = jax.jit(fn if mesh is None else _over(mesh, fn))
     programs: dict = {}
 
     def call(*args):
         leaves, tree = jax.tree_util.tree_flatten(args)
-        sig = (str(tree), tuple((jax.numpy.shape(x), str(jax.numpy.result_type(x)))
+        _check_divides(leaves, shards)
+        sig = (str(tree), tuple((_shard_shape(x, shards), str(jax.numpy.result_type(x)))
                                 for x in leaves))
         if sig not in programs:
-            programs[sig] = _program(tag, inputs, fn, out_tree, args, sig)
+            programs[sig] = _program(tag, inputs, fn, out_tree, args, sig, mesh)
         program = programs[sig]
         if program is None:
             return jitted(*args)
@@ -70,8 +81,38 @@ def cached_jit(tag: str, inputs, fn: Callable, out_tree) -> Callable:
     return call
 
 
-def _program(tag, inputs, fn, out_tree, args, sig):
-    """The jitted call of the stored or newly exported program; None when not cacheable."""
+def _mesh(shards: int):
+    """The one-axis mesh of the first ``shards`` local devices; None for one."""
+    if shards == 1:
+        return None
+    if not (isinstance(shards, int) and 1 <= shards <= jax.local_device_count()):
+        raise ValueError(f"shards={shards!r}: expected 1 .. {jax.local_device_count()}"
+                         " (the local devices)")
+    return jax.sharding.Mesh(jax.local_devices()[:shards], (SHARD_AXIS,))
+
+
+def _over(mesh, fn):
+    """``fn`` run on every device of ``mesh`` on its block of every leading axis."""
+    rows = jax.sharding.PartitionSpec(SHARD_AXIS)
+    return jax.shard_map(fn, mesh=mesh, in_specs=rows, out_specs=rows, check_vma=False)
+
+
+def _check_divides(leaves, shards: int) -> None:
+    if shards > 1:
+        for x in leaves:
+            if jax.numpy.ndim(x) == 0 or jax.numpy.shape(x)[0] % shards:
+                raise ValueError(f"cached_jit: an argument of shape {jax.numpy.shape(x)}"
+                                 f" cannot be split over {shards} devices along its first axis")
+
+
+def _shard_shape(x, shards: int) -> tuple:
+    shape = tuple(jax.numpy.shape(x))
+    return shape if shards == 1 else (shape[0] // shards,) + shape[1:]
+
+
+def _program(tag, inputs, fn, out_tree, args, sig, mesh=None):
+    """The jitted call of the stored or newly exported program (on every device of
+    ``mesh``, when given, on its shard of the arguments); None when not cacheable."""
     directory = value_cache_dir()
     key = None if directory is None else file_key(
         tag, (inputs, sig, jax.default_backend()))
@@ -81,7 +122,7 @@ def _program(tag, inputs, fn, out_tree, args, sig):
     exported = _read(path)
     if exported is None:
         try:
-            exported = _export(fn, out_tree, args)
+            exported = _export(fn, out_tree, args, 1 if mesh is None else mesh.size)
             data = exported.serialize()
         except (ValueError, NotImplementedError):  # a program jax.export cannot store (host
             return None  # callbacks, custom calls without a stable ABI): plain jax.jit
@@ -91,8 +132,12 @@ def _program(tag, inputs, fn, out_tree, args, sig):
             pass
     # one placement for every call: arguments fresh from numpy (uncommitted) and outputs of
     # the last call (committed to the device) would otherwise be two programs to compile
-    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-    return jax.jit(exported.call, in_shardings=device, out_shardings=device)
+    if mesh is None:
+        device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    else:
+        device = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(SHARD_AXIS))
+    body = exported.call if mesh is None else _over(mesh, exported.call)
+    return jax.jit(body, in_shardings=device, out_shardings=device)
 
 
 def _read(path):
@@ -104,7 +149,7 @@ def _read(path):
         return None
 
 
-def _export(fn, out_tree, args):
+def _export(fn, out_tree, args, shards: int = 1):
     leaves, tree = jax.tree_util.tree_flatten(args)
     want = out_tree(args)
 
@@ -115,6 +160,6 @@ def _export(fn, out_tree, args):
             raise TypeError(f"cached_jit: fn returned {structure}, out_tree said {want}")
         return got
 
-    specs = [jax.ShapeDtypeStruct(jax.numpy.shape(x), jax.numpy.result_type(x))
+    specs = [jax.ShapeDtypeStruct(_shard_shape(x, shards), jax.numpy.result_type(x))
              for x in leaves]
     return jax.export.export(jax.jit(flat))(*specs)

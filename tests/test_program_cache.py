@@ -1,6 +1,9 @@
 """Traced programs on disk: read back instead of traced, the same numbers as ``jax.jit``,
 keyed by value and shapes, never from a damaged file, off unless the value cache is on."""
 
+import os
+import subprocess
+import sys
 from typing import NamedTuple
 
 import jax
@@ -109,3 +112,47 @@ def test_an_output_tree_that_is_not_the_function_s_is_refused(values_dir):
     with pytest.raises(TypeError, match="out_tree"):
         cached_jit("toy", ("toy", 3.0), fn, lambda args: jax.tree_util.tree_structure(0))(
             *_args())
+
+
+_SHARDED = """
+import sys
+import jax
+jax.config.update("jax_num_cpu_devices", 2)
+import jax.numpy as jnp
+import numpy as np
+from ladrc_jax import value_cache as vc
+from ladrc_jax.program_cache import SUFFIX, cached_jit
+
+d = vc.enable_value_cache(sys.argv[1])
+rows = jax.vmap(lambda x, w: (jnp.cumsum(jnp.sin(x) * w), jnp.sum(x ** 2)))
+x = jnp.linspace(0.1, 3.0, 8 * 5).reshape(8, 5)
+w = jnp.arange(8.0)
+whole = jax.jit(rows)(x, w)
+half = cached_jit("rows", ("rows",), rows, lambda a: jax.tree_util.tree_structure((0, 0)))
+got = cached_jit("rows", ("rows",), rows, lambda a: jax.tree_util.tree_structure((0, 0)),
+                 shards=2)(x, w)
+assert len(list(d.glob("*" + SUFFIX))) == 1
+half(x[:4], w[:4])  # the shard's shapes on one device: the same stored program
+assert len(list(d.glob("*" + SUFFIX))) == 1
+for a, b in zip(got, whole, strict=True):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+assert len(got[0].sharding.device_set) == 2
+try:
+    cached_jit("rows", ("rows",), rows, lambda a: None, shards=2)(x[:3], w[:3])
+except ValueError as e:
+    assert "(3, 5)" in str(e) and "2 devices" in str(e), e
+else:
+    raise AssertionError("an odd leading axis was split")
+print("ok")
+"""
+
+
+def test_a_sharded_call_runs_the_shard_s_stored_program_on_every_device(tmp_path):
+    """shards=2 (two host devices, a fresh process): the same numbers as one device, the
+    result spread over both, one file shared with an unsharded call of the shard's shapes,
+    and a leading axis that does not divide refused."""
+    env = dict(os.environ)
+    env.pop("JAX_ENABLE_X64", None)
+    r = subprocess.run([sys.executable, "-c", _SHARDED, str(tmp_path / "values")], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
