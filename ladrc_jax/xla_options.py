@@ -18,6 +18,10 @@ this module first.
    it); the option is kept, as running without it has not been tried again.
 
 Options already present in ``XLA_FLAGS`` are kept; ``LADRC_JAX_XLA_DEFAULTS=0`` disables all.
+
+``host_devices(n)`` (called by the command line, not at import) makes the CPU backend n
+devices, so that a batch of independent members (multi-start tuning) runs on n cores at once:
+one compiled loop runs on one thread, so one device leaves the other cores idle.
 Imported after JAX has run a computation (its backend exists), the options have no effect
 until the next process; JAX's public API cannot tell whether the backend exists, so this is
 not detected: import ``ladrc_jax`` before running anything in JAX.
@@ -25,6 +29,7 @@ not detected: import ``ladrc_jax`` before running anything in JAX.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 
@@ -66,6 +71,42 @@ def configure() -> None:
         return
     flags = os.environ.get("XLA_FLAGS", "").strip()
     os.environ["XLA_FLAGS"] = with_options(flags, _has_avx512())
+
+
+def usable_cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        return os.cpu_count() or 1
+
+
+def devices_for(rows, cores: int | None = None) -> int:
+    """The most devices, at most ``cores`` (default: ``usable_cores()``), whose number
+    divides every count in ``rows`` (the leading axes to split); 1 when ``rows`` is empty."""
+    cores = usable_cores() if cores is None else cores
+    g = math.gcd(*(int(r) for r in rows)) if len(rows) else 1
+    return max(d for d in range(1, max(1, min(cores, g)) + 1) if g % d == 0)
+
+
+def host_devices(n: int) -> bool:
+    """Make JAX's CPU backend ``n`` devices (``jax_num_cpu_devices``; module docstring).
+
+    Returns False, changing nothing, when ``n`` is 1, when the number was chosen already
+    (``JAX_NUM_CPU_DEVICES``, or ``--xla_force_host_platform_device_count`` in
+    ``XLA_FLAGS``), or when JAX's backends exist (they keep the devices they started with).
+    """
+    import jax
+
+    chosen = ("xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
+              or jax.config.jax_num_cpu_devices != -1)
+    if n <= 1 or chosen:
+        return False
+    try:
+        jax.config.update("jax_num_cpu_devices", int(n))
+    except RuntimeError:  # "should be updated before backends are initialized"
+        return False
+    return True
 
 
 configure()

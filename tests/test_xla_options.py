@@ -37,3 +37,32 @@ def test_import_sets_the_flags_in_a_fresh_process():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          timeout=120, check=True).stdout
     assert out.strip() == "--xla_force_host_platform_device_count=2"
+
+
+def test_devices_divide_every_count_within_the_cores():
+    assert xo.devices_for([32], cores=2) == 2
+    assert xo.devices_for([32, 3], cores=2) == 1  # --starts 32 --pareto 3
+    assert xo.devices_for([12], cores=8) == 6 and xo.devices_for([12, 8], cores=8) == 4
+    assert xo.devices_for([7], cores=16) == 7 and xo.devices_for([], cores=4) == 1
+    assert 1 <= xo.devices_for([64]) <= xo.usable_cores()
+
+
+def test_host_devices_change_nothing_once_jax_runs():
+    import jax
+
+    n = jax.local_device_count()  # the backend exists in this process
+    assert xo.host_devices(2) is False and xo.host_devices(1) is False
+    assert jax.local_device_count() == n
+
+
+def test_host_devices_in_a_fresh_process_unless_the_user_chose():
+    code = ("import jax; from ladrc_jax import xla_options as xo;"
+            " print(xo.host_devices(2), jax.local_device_count())")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"}
+    run = lambda e: subprocess.run([sys.executable, "-c", code], env=e,  # noqa: E731
+                                   capture_output=True, text=True, timeout=120,
+                                   check=True).stdout.split()
+    assert run(env) == ["True", "2"]
+    assert run(dict(env, JAX_NUM_CPU_DEVICES="3")) == ["False", "3"]
+    flags = env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1"
+    assert run(dict(env, XLA_FLAGS=flags)) == ["False", "1"]
