@@ -20,7 +20,7 @@ import numpy as np
 
 from ladrc_jax.errors import InputError
 from ladrc_jax.program_cache import LEAF
-from tuning.cache import chunked_map, memoised_program
+from tuning.cache import chunked_map, memoised_program, row_shards
 from tuning.fit import batch_tree
 from tuning.objective import Objective
 from tuning.parameterization import Parameterization
@@ -67,7 +67,7 @@ def evaluate(objective: Objective, param: Parameterization, thetas, *, weights=N
         return np.zeros(0)
     w = objective.weights if weights is None else weights
     batch = max(1, min(int(batch), m))
-    fn = _batch_fn(objective, param)
+    fn = _batch_fn(objective, param, row_shards(batch))
     dtype = jnp.result_type(float)
     wb = batch_tree(w, batch, dtype)
     out = chunked_map(lambda th: fn(th, wb), thetas, batch, lambda h: jnp.asarray(h, dtype))
@@ -75,13 +75,14 @@ def evaluate(objective: Objective, param: Parameterization, thetas, *, weights=N
     return np.where(np.isfinite(vals), vals, np.inf)
 
 
-def _batch_fn(objective, param):
+def _batch_fn(objective, param, shards: int = 1):
     kw = {"barrier": False} if isinstance(objective, Objective) else {}
 
     def value(theta, w):  # loop constraints screen candidates; no barrier in the value
         return objective(param.to_gains(theta), w, **kw)
 
-    return memoised_program("search value", (objective, param), lambda: jax.vmap(value), LEAF)
+    return memoised_program("search value", (objective, param), lambda: jax.vmap(value), LEAF,
+                            shards)
 
 
 _RADIUS_CHUNK = 512
@@ -106,10 +107,16 @@ def _stable(param, limit, thetas) -> np.ndarray:
     return ok
 
 
+def radius_program(param, limit, shards: int = 1):
+    """Compiled (m, n) theta -> (m,) largest feasibility index of ``limit`` over the joints
+    (the m rows split over ``shards`` devices)."""
+    return memoised_program("search radius", (param, limit), lambda: jax.vmap(
+        lambda th: jnp.max(limit.radius(param.to_gains(th)))), LEAF, shards)
+
+
 def _radius(param, limit, thetas, chunk) -> np.ndarray:
     """(m,) largest feasibility index of ``limit`` over the joints, in chunks."""
-    fn = memoised_program("search radius", (param, limit), lambda: jax.vmap(
-        lambda th: jnp.max(limit.radius(param.to_gains(th)))), LEAF)
+    fn = radius_program(param, limit, row_shards(chunk))
     put = lambda h: jnp.asarray(h, jnp.result_type(float))  # noqa: E731
     return chunked_map(fn, thetas, chunk, put)
 

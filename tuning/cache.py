@@ -20,7 +20,8 @@ import numpy as np
 from ladrc_jax.program_cache import cached_jit
 from ladrc_jax.value_cache import digest, value_key
 
-__all__ = ["value_key", "memoised", "memoised_program", "clear", "chunked_map", "MAX_ENTRIES"]
+__all__ = ["value_key", "memoised", "memoised_program", "row_shards", "clear", "chunked_map",
+           "MAX_ENTRIES"]
 
 MAX_ENTRIES = 16
 _ENTRIES: dict = {}
@@ -37,12 +38,23 @@ def memoised(tag: str, inputs: Any, build: Callable[[], Any]):
     return _ENTRIES[key][1]
 
 
-def memoised_program(tag: str, inputs: Any, make_fn: Callable[[], Callable], out_tree):
-    """``jax.jit(make_fn())`` compiled once per ``(tag, value of inputs)`` in a process, its
-    traced program kept on disk for later processes (``ladrc_jax.program_cache.cached_jit``;
-    ``inputs`` must determine what the function computes, ``out_tree`` is its output's
-    tree)."""
-    return memoised(tag, inputs, lambda: cached_jit(tag, inputs, make_fn(), out_tree))
+def memoised_program(tag: str, inputs: Any, make_fn: Callable[[], Callable], out_tree,
+                     shards: int = 1):
+    """``jax.jit(make_fn())`` compiled once per ``(tag, value of inputs, shards)`` in a
+    process, its traced program kept on disk for later processes
+    (``ladrc_jax.program_cache.cached_jit``; ``inputs`` must determine what the function
+    computes, ``out_tree`` is its output's tree; ``shards`` devices split the leading axis of
+    every argument)."""
+    return memoised(tag, (inputs, shards),
+                    lambda: cached_jit(tag, inputs, make_fn(), out_tree, shards=shards))
+
+
+def row_shards(rows: int) -> int:
+    """Devices to split a leading axis of ``rows`` independent rows over (``shards`` of
+    ``memoised_program``): all local devices when there are several and their number
+    divides ``rows``, else 1 (``ladrc_jax.xla_options.host_devices`` makes CPU devices)."""
+    n = jax.local_device_count()
+    return n if n > 1 and rows % n == 0 else 1
 
 
 def clear() -> None:

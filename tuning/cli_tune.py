@@ -60,6 +60,10 @@ def register(subparsers) -> None:
                    help="tune N starts at once (one batched program): the start and N - 1"
                    " drawn log-uniformly within x/÷ 2 of it (seed --seed), each kept"
                    " feasible; the best is reported, with the spread (default: %(default)s)")
+    p.add_argument("--devices", type=int_at_least(1), default=None, metavar="D",
+                   help="CPU devices (one core each) to split the --starts and --pareto"
+                   " members over; D must divide them (default: the most, at most one per"
+                   " core, that divide them; 1: one device)")
     p.add_argument("--baseline", choices=("random", "grid", "none"), default="random",
                    help="search baseline at the same rollout budget (default: %(default)s)")
     p.add_argument("--pareto", type=int_at_least(0), default=0, metavar="K",
@@ -138,6 +142,24 @@ def _gains_text(param, gains) -> str:
     return " ".join(parts)
 
 
+def _host_devices(args) -> None:
+    """One CPU device per core for batched members (``tuning.fit.member_shards``), set
+    before JAX starts its backend; ``--devices`` that does not divide them is refused."""
+    from ladrc_jax.cli import UsageError
+    from ladrc_jax.xla_options import devices_for, host_devices
+
+    rows = {"--starts": args.starts, "--pareto": args.pareto}
+    rows = {k: n for k, n in rows.items() if n > 1}
+    if args.devices is None:
+        host_devices(devices_for(list(rows.values())))
+        return
+    for name, n in rows.items():
+        if n % args.devices:
+            raise UsageError(f"argument --devices: {args.devices} does not divide {name} {n}"
+                             " (choose a divisor, or 1)")
+    host_devices(args.devices)
+
+
 def _preflight(args, out: Path, ckpt: Path) -> None:
     """Refusals that need no computation, before any: repeated scenarios, a checkpoint that
     cannot be resumed (schema, mode, iterations) or that a fresh run would replace, an
@@ -164,6 +186,7 @@ def run(args) -> int:
     from tuning.progress import Progress
 
     t0 = time.perf_counter()
+    _host_devices(args)
     with interrupt_on(), Progress(args.iterations, f"tune {args.controller}", t0=t0) as bar:
         try:
             return _run(args, bar, t0)

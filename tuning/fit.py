@@ -55,7 +55,7 @@ import numpy as np
 import optax
 
 from ladrc_jax.errors import InputError
-from tuning.cache import memoised, memoised_program
+from tuning.cache import memoised, memoised_program, row_shards
 from tuning.checkpoint import (
     remove_stale_temporaries,
 )
@@ -262,9 +262,13 @@ class _Step(NamedTuple):
     trial_radius: Any
 
 
-def compile_step(objective, param, mode, limit, optimizer):
+def compile_step(objective, param, mode, limit, optimizer, shards: int = 1):
     """One iteration of the loop (module docstring, steps 1-3) as one compiled program:
     ``step(theta, value, grad, radius, opt_state, scale, w) -> _Step``.
+
+    ``shards`` devices each run the iteration of their block of the members
+    (``tuning.cache.row_shards``; the members are independent, so each computes what it
+    would on one device with that block's size).
 
     With ``scale = 0`` and a zero gradient the trial point is ``theta`` itself (``clip`` of a
     point in the box), which is how the start is evaluated by the same program. With a
@@ -300,7 +304,7 @@ def compile_step(objective, param, mode, limit, optimizer):
                          jnp.linalg.norm(g_new, axis=-1), v, r)
         return step
     inputs = (objective, param, mode, limit, _optimizer_value(optimizer))
-    return memoised_program("fit step", inputs, build, _step_tree)
+    return memoised_program("fit step", inputs, build, _step_tree, shards=shards)
 
 
 def _step_tree(args):
@@ -419,14 +423,15 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
     if rollouts_per_grad is None:
         rollouts_per_grad = gradient_cost(mode, param.n, objective.n_scenarios)
     rollouts_per_grad = float(rollouts_per_grad)
-    step = compile_step(objective, param, mode, limit, optimizer)
+    shards = row_shards(k)
+    step = compile_step(objective, param, mode, limit, optimizer, shards)
 
     t_start = time.perf_counter()
     if saved is not None:
         st = saved
         t_start -= st.elapsed
     else:
-        stage(f"compiling the {mode} gradient")
+        stage(f"compiling the {mode} gradient" + (f" ({shards} devices)" if shards > 1 else ""))
         zero = jnp.zeros(k, dtype)
         s0 = step(theta0, zero, jnp.zeros_like(theta0), zero, opt_template, zero, w)
         if not bool(np.all(np.asarray(s0.ok))):

@@ -17,7 +17,10 @@ accept / reject rule of ``tuning.fit``.
 
 Tuning. ``run_members`` of ``tuning.fit`` runs the N members as one vmapped program per
 iteration (each member with its own optimiser state, step scale and accept / reject);
-nothing loops over the starts in Python.
+nothing loops over the starts in Python. With several devices whose number divides N (the
+command line makes one CPU device per core, ``ladrc_jax.xla_options.host_devices``), each
+device runs that program on its block of the starts (``tuning.cache.row_shards``), and so do
+the feasibility checks above.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ladrc_jax.errors import InputError
-from tuning.cache import memoised
+from tuning.cache import row_shards
 
 __all__ = ["SPREAD", "MultiStart", "spread_starts", "project_feasible", "summarise", "tune_starts"]
 
@@ -49,6 +52,7 @@ class MultiStart(NamedTuple):
     default_in_best_basin : start 0 ends within ``BASIN_RTOL`` of the best.
     in_best_basin : number of starts that end within ``BASIN_RTOL`` of the best.
     projected : (N,) bool, start moved back into the feasible set.
+    devices : devices the starts were split over (``tuning.cache.row_shards``).
     """
 
     final: np.ndarray
@@ -56,6 +60,7 @@ class MultiStart(NamedTuple):
     default_in_best_basin: bool
     in_best_basin: int
     projected: np.ndarray
+    devices: int = 1
 
     def as_dict(self) -> dict:
         f = self.final[np.isfinite(self.final)]
@@ -72,6 +77,7 @@ class MultiStart(NamedTuple):
             "default_in_best_basin": self.default_in_best_basin,
             "projected_starts": int(np.sum(self.projected)),
             "final_objective": self.final.tolist(),
+            "devices": self.devices,
         }
 
 
@@ -88,18 +94,6 @@ def spread_starts(param, theta0, n: int, seed: int = 0) -> np.ndarray:
     return np.concatenate([theta0, np.asarray(param.clip(jnp.asarray(draws)), float)])
 
 
-def _accepts(param, limit):
-    """Compiled (m, n) theta -> (m,) bool: the limit accepts the point."""
-
-    def build():
-        def one(th):
-            return jnp.max(limit.radius(param.to_gains(th))) < limit.rho_max
-
-        return jax.jit(jax.vmap(one))
-
-    return memoised("multistart accepts", (param, limit), build)
-
-
 def project_feasible(param, limit, thetas) -> tuple[np.ndarray, np.ndarray]:
     """Move refused starts towards start 0 (module docstring).
 
@@ -110,14 +104,20 @@ def project_feasible(param, limit, thetas) -> tuple[np.ndarray, np.ndarray]:
     thetas = np.asarray(thetas, float)
     if limit is None or param.kind not in getattr(limit, "kinds", ("ladrc",)):
         return thetas, np.zeros(len(thetas), bool)
-    accepts = _accepts(param, limit)
+    from tuning.baselines import radius_program
+
+    radius = radius_program(param, limit, row_shards(len(thetas)))
     dtype = jnp.result_type(float)
+
+    def accepts(th):  # host arrays in and out
+        return np.asarray(radius(np.asarray(th, dtype))) < limit.rho_max
+
     anchor = thetas[:1]
 
     def at(t):  # (N,) fraction of the way to start 0
         return (1.0 - t)[:, None] * thetas + t[:, None] * anchor
 
-    ok = np.asarray(accepts(jnp.asarray(thetas, dtype)))
+    ok = accepts(thetas)
     if not ok[0]:
         raise InputError(
             "start 0 is not accepted by the limit; restore it first"
@@ -126,7 +126,7 @@ def project_feasible(param, limit, thetas) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = np.zeros(len(thetas)), np.where(ok, 0.0, 1.0)
     for _ in range(_BISECT):
         mid = 0.5 * (lo + hi)
-        good = np.asarray(accepts(jnp.asarray(at(mid), dtype)))
+        good = accepts(at(mid))
         hi = np.where(ok, hi, np.where(good, mid, hi))
         lo = np.where(ok, lo, np.where(good, lo, mid))
     return at(hi), ~ok
@@ -138,7 +138,7 @@ def finite_starts(objective, param, thetas, weights, optimizer, mode, limit):
     ``tuning.fit`` (a zero step), the program the run then uses. Returns (theta, moved)."""
     from tuning.fit import compile_step
 
-    step = compile_step(objective, param, mode, limit, optimizer)
+    step = compile_step(objective, param, mode, limit, optimizer, row_shards(len(thetas)))
     th = np.array(thetas, float)
     moved = np.zeros(len(th), bool)
     dtype = jnp.result_type(float)
@@ -155,13 +155,14 @@ def finite_starts(objective, param, thetas, weights, optimizer, mode, limit):
     return th, moved
 
 
-def summarise(final, projected) -> MultiStart:
+def summarise(final, projected, devices: int = 1) -> MultiStart:
     """``MultiStart`` of the final objectives (N,) of a run."""
     final = np.asarray(final, float)
     vals = np.where(np.isfinite(final), final, np.inf)
     best = int(np.argmin(vals))
     near = vals <= vals[best] + BASIN_RTOL * abs(vals[best])
-    return MultiStart(final, best, bool(near[0]), int(near.sum()), np.asarray(projected, bool))
+    return MultiStart(final, best, bool(near[0]), int(near.sum()), np.asarray(projected, bool),
+                      int(devices))
 
 
 def member(recs: dict, i: int) -> dict:
@@ -218,6 +219,6 @@ def tune_starts(
         limit=limit,
         **kw,
     )
-    summary = summarise(recs["objective"][-1], projected)
+    summary = summarise(recs["objective"][-1], projected, row_shards(n))
     best = history_of(param, member(recs, summary.best), mode, rpg, stop, squeeze=True)
     return best, summary
