@@ -3,10 +3,7 @@
 import contextlib
 import io
 import json
-import os
 import re
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -225,22 +222,6 @@ def test_starts_run_as_one_batch_whose_start_0_is_the_single_run(twice, tmp_path
     assert s["best_objective"] == min(s["final_objective"])
     assert three["history"]["objective"][-1] == pytest.approx(s["best_objective"], rel=1e-12)
     assert s["rollouts_total"] == 3 * s["rollouts_per_start"] == 3 * three["rollouts"]
-
-
-def test_starts_split_over_two_devices_follow_the_single_run(twice, tmp_path):
-    """--starts 2 --devices 2 (a fresh process, float64 like this one): each device tunes one
-    start with the single run's program, so start 0 follows the single run exactly."""
-    env = dict(os.environ, JAX_ENABLE_X64="1")
-    r = subprocess.run([sys.executable, "-m", "ladrc_jax.cli", "tune", *TINY, "--iterations",
-                        "2", "--baseline", "none", "--starts", "2", "--devices", "2", "--out",
-                        str(tmp_path / "two")], env=env, capture_output=True, text=True,
-                       timeout=600)
-    assert r.returncode == 0, r.stderr
-    assert "compiling the forward gradient (2 devices)" in r.stderr
-    s = json.loads((tmp_path / "two" / "report.json").read_text())["starts"]
-    assert s["n"] == 2 and len(s["final_objective"]) == 2
-    np.testing.assert_allclose(s["final_objective"][0], twice[0][0]["history"]["objective"][-1],
-                               rtol=1e-9)
 
 
 def test_an_interrupt_while_the_objective_is_built_says_nothing_was_saved(tmp_path, capsys,

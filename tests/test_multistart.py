@@ -2,6 +2,9 @@
 set, and the basin summary."""
 
 import dataclasses
+import os
+import subprocess
+import sys
 
 import jax.numpy as jnp
 import numpy as np
@@ -106,3 +109,39 @@ def test_diverging_starts_move_halfway_towards_start_0(param_start):
         frac = (t_out - theta0) / (t_in - theta0)  # a power of 1/2 of the way from start 0
         np.testing.assert_allclose(frac, frac[0], rtol=1e-9)
         assert np.log2(frac[0]) == pytest.approx(round(np.log2(frac[0])))
+
+
+_SPLIT = """
+import jax
+jax.config.update("jax_num_cpu_devices", 2)
+jax.config.update("jax_enable_x64", True)
+import numpy as np
+import ladrc_jax as lj
+from tuning.fit import default_optimizer, fit
+from tuning.multistart import tune_starts
+from tuning.objective import TUNING_PLAN, ObjectiveConfig, make_objective
+from tuning.parameterization import parameterization, stability_limit
+
+lad, _ = lj.paper_gains("simulation")
+obj = make_objective(scenarios=("nominal@0.5",),
+                     plan=TUNING_PLAN._replace(approach_time=0.3, segment_time=0.1),
+                     config=ObjectiveConfig(loop=lj.LoopOptions(integrator="euler")))
+p, lim = parameterization(lad), stability_limit(obj)
+stages = []
+_, summary = tune_starts(obj, p, lad, default_optimizer(), 3, 4, mode="forward", limit=lim,
+                         stage=stages.append)
+one = fit(obj, lad, default_optimizer(), 3, param=p, mode="forward", limit=lim)
+assert summary.devices == 2 and "compiling the forward gradient (2 devices)" in stages, stages
+assert summary.as_dict()["devices"] == 2
+np.testing.assert_allclose(summary.final[0], one.final_objective, rtol=1e-9)
+print("ok")
+"""
+
+
+def test_starts_split_over_two_devices_follow_the_single_run():
+    """4 starts on 2 host devices (a fresh process, float64): each device runs its block of
+    starts, and start 0 ends where the single-start run does."""
+    env = {k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"}
+    r = subprocess.run([sys.executable, "-c", _SPLIT], env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
