@@ -7,6 +7,11 @@ and the final objective against another checkout's, ratios in one run.
     python benchmarks/bench_tune.py --compare             # + seeds 1, 2 and tuned PID
     python benchmarks/bench_tune.py --iterations 20 --starts 8   # a short check
 
+The batched run (the default command with ``--starts N``, its search baseline included) goes
+twice on the devices ``tune`` picks (one per core that divides N) and twice with
+``--devices 1``, the second of each warm; its wall time is compared with the warm default
+run's.
+
 Each run is a fresh `ladrc-jax tune` process (compilation included, as a user sees it), in
 float32, with its report.json read back. "first it" is the time from the process start to
 the first progress line of iteration 1 (stderr is not a terminal, so the progress display
@@ -108,7 +113,11 @@ def main(argv=None) -> int:
         one("cold")
         one("warm (default)")
         if args.starts:
-            one(f"--starts {args.starts}", "--starts", str(args.starts), "--baseline", "none")
+            n = str(args.starts)
+            one(f"--starts {n}", "--starts", n)
+            one(f"--starts {n}, again", "--starts", n)
+            one(f"--starts {n} --devices 1", "--starts", n, "--devices", "1")
+            one("  again", "--starts", n, "--devices", "1")
         if args.compare:
             for label, extra in [
                 ("seed 1", ["--seed", "1"]),
@@ -123,18 +132,20 @@ def main(argv=None) -> int:
         f" {res['warm (default)'][2]:.1f} s; default tune {w:.1f} s wall"
     )
     if args.starts:
-        rs, ws, _ = res[f"--starts {args.starts}"]
-        r1 = res["warm (default)"][0]
-        s = rs["starts"]
-        print(
-            f"--starts {args.starts}: fit {rs['fit_time_s']:.1f} s = "
-            f"{rs['fit_time_s'] / r1['fit_time_s']:.2f} x one start's fit"
-            f" ({r1['fit_time_s']:.1f} s); best {s['best_objective']:.5g} (start"
-            f" {s['best_start']}), default start {s['default_objective']:.5g}, median"
-            f" {s['median_objective']:.5g}, worst {s['worst_objective']:.5g};"
-            f" {s['in_best_basin']}/{s['n']} in the best basin, the default start"
-            f" {'is' if s['default_in_best_basin'] else 'is not'}"
-        )
+        r1, w1, _ = res["warm (default)"]
+        for label in (f"--starts {args.starts}, again", "  again"):
+            rs, ws, _ = res[label]
+            s = rs["starts"]
+            print(
+                f"{s['devices']} device(s), --starts {args.starts}: wall {ws:.1f} s ="
+                f" {ws / w1:.2f} x one start's ({w1:.1f} s), fit"
+                f" {rs['fit_time_s']:.1f} s = {rs['fit_time_s'] / r1['fit_time_s']:.2f} x"
+                f" ({r1['fit_time_s']:.1f} s); best {s['best_objective']:.5g} (start"
+                f" {s['best_start']}), default start {s['default_objective']:.5g}, median"
+                f" {s['median_objective']:.5g}, worst {s['worst_objective']:.5g};"
+                f" {s['in_best_basin']}/{s['n']} in the best basin, the default start"
+                f" {'is' if s['default_in_best_basin'] else 'is not'}"
+            )
     if args.root is not None:
         other, this = res["other: warm (default)"][0], res["warm (default)"][0]
         ro, rt = other["final"]["objective"], this["final"]["objective"]
