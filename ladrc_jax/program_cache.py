@@ -63,7 +63,7 @@ def cached_jit(tag: str, inputs, fn: Callable, out_tree, shards: int = 1) -> Cal
     if isinstance(out_tree, jax.tree_util.PyTreeDef):
         out_tree = (lambda tree: lambda args: tree)(out_tree)
     mesh = _mesh(shards)
-    jitted = jax.jit(fn if mesh is None else _over(mesh, fn))
+    jitted = jax.jit(fn) if mesh is None else _jit_over(mesh, fn)
     programs: dict = {}
 
     def call(*args):
@@ -91,10 +91,13 @@ def _mesh(shards: int):
     return jax.sharding.Mesh(jax.local_devices()[:shards], (SHARD_AXIS,))
 
 
-def _over(mesh, fn):
-    """``fn`` run on every device of ``mesh`` on its block of every leading axis."""
+def _jit_over(mesh, fn):
+    """``jax.jit`` of ``fn`` run on every device of ``mesh`` on its block of every leading
+    axis; arguments and results are placed that way (one placement for every call)."""
     rows = jax.sharding.PartitionSpec(SHARD_AXIS)
-    return jax.shard_map(fn, mesh=mesh, in_specs=rows, out_specs=rows, check_vma=False)
+    split = jax.sharding.NamedSharding(mesh, rows)
+    body = jax.shard_map(fn, mesh=mesh, in_specs=rows, out_specs=rows, check_vma=False)
+    return jax.jit(body, in_shardings=split, out_shardings=split)
 
 
 def _check_divides(leaves, shards: int) -> None:
@@ -130,14 +133,12 @@ def _program(tag, inputs, fn, out_tree, args, sig, mesh=None):
             atomic_write(path, lambda f: f.write(data), mode="wb")
         except OSError:  # a full or read-only disk: the program is still good
             pass
+    if mesh is not None:
+        return _jit_over(mesh, exported.call)
     # one placement for every call: arguments fresh from numpy (uncommitted) and outputs of
     # the last call (committed to the device) would otherwise be two programs to compile
-    if mesh is None:
-        device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-    else:
-        device = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(SHARD_AXIS))
-    body = exported.call if mesh is None else _over(mesh, exported.call)
-    return jax.jit(body, in_shardings=device, out_shardings=device)
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    return jax.jit(exported.call, in_shardings=device, out_shardings=device)
 
 
 def _read(path):

@@ -18,13 +18,13 @@ this module first.
    it); the option is kept, as running without it has not been tried again.
 
 Options already present in ``XLA_FLAGS`` are kept; ``LADRC_JAX_XLA_DEFAULTS=0`` disables all.
+Imported after JAX has run a computation (its backend exists), the options have no effect
+until the next process; JAX's public API cannot tell whether the backend exists, so this is
+not detected: import ``ladrc_jax`` before running anything in JAX.
 
 ``host_devices(n)`` (called by the command line, not at import) makes the CPU backend n
 devices, so that a batch of independent members (multi-start tuning) runs on n cores at once:
 one compiled loop runs on one thread, so one device leaves the other cores idle.
-Imported after JAX has run a computation (its backend exists), the options have no effect
-until the next process; JAX's public API cannot tell whether the backend exists, so this is
-not detected: import ``ladrc_jax`` before running anything in JAX.
 """
 
 from __future__ import annotations

@@ -143,7 +143,7 @@ def _gains_text(param, gains) -> str:
 
 
 def _host_devices(args) -> None:
-    """One CPU device per core for batched members (``tuning.fit.member_shards``), set
+    """One CPU device per core for batched members (``tuning.cache.row_shards``), set
     before JAX starts its backend; ``--devices`` that does not divide them is refused."""
     from ladrc_jax.cli import UsageError
     from ladrc_jax.xla_options import devices_for, host_devices
