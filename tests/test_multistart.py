@@ -100,8 +100,8 @@ def test_diverging_starts_move_halfway_towards_start_0(param_start):
     th = spread_starts(p, theta0, 12, seed=1)
     wc = np.array([np.max(np.asarray(p.to_gains(jnp.asarray(t)).wc)) for t in th])
     assert (wc > wc_max).any()
-    out, moved = finite_starts(obj, p, th, batch_tree(obj.weights, 12, jnp.float64),
-                               default_optimizer(), "forward", None)
+    out, moved, _ = finite_starts(obj, p, th, batch_tree(obj.weights, 12, jnp.float64),
+                                  default_optimizer(), "forward", None)
     np.testing.assert_array_equal(moved, wc > wc_max)
     np.testing.assert_array_equal(out[~moved], th[~moved])
     for t_in, t_out in zip(th[moved], out[moved], strict=True):

@@ -389,7 +389,7 @@ def choose_mode(costs: dict) -> str:
 
 def run_members(objective: Objective, param: Parameterization, theta0, weights_batched, optimizer,
          steps: int, *, mode: str, limit, rollouts_per_grad, checkpoint, checkpoint_every,
-         resume, callback, min_scale, meta, stage=None):
+         resume, callback, min_scale, meta, stage=None, evaluated=None):
     """The tuning loop of ``fit`` over K members at once (``weights_batched``: leaves with
     leading axis K, ``theta0`` (K, n)); ``pareto_front`` runs it with K effort weights.
 
@@ -397,7 +397,9 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
     -------
     (records: {key: (iterations + 1, K, ...) array}, mode, rollouts per gradient,
     stop reason); ``history_of`` turns them into a ``History``. ``stage(text)``, if given, is
-    told when compiling, timing and iterating begin.
+    told when compiling, timing and iterating begin. ``evaluated``: the compiled step's output
+    at ``theta0`` with a zero step (``tuning.multistart.finite_starts`` has it), used instead
+    of evaluating the start again.
     """
     stage = stage or (lambda text: None)
     theta0 = jnp.atleast_2d(jnp.asarray(theta0, jnp.result_type(float)))
@@ -433,7 +435,8 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
     else:
         stage(f"compiling the {mode} gradient" + (f" ({shards} devices)" if shards > 1 else ""))
         zero = jnp.zeros(k, dtype)
-        s0 = step(theta0, zero, jnp.zeros_like(theta0), zero, opt_template, zero, w)
+        s0 = evaluated if evaluated is not None else step(
+            theta0, zero, jnp.zeros_like(theta0), zero, opt_template, zero, w)
         if not bool(np.all(np.asarray(s0.ok))):
             raise InputError(
                 f"the objective or its gradient is not finite at the start (objective"

@@ -135,7 +135,9 @@ def project_feasible(param, limit, thetas) -> tuple[np.ndarray, np.ndarray]:
 def finite_starts(objective, param, thetas, weights, optimizer, mode, limit):
     """Starts whose objective or gradient is not finite (a diverging rollout) moved halfway
     towards start 0, up to ``_HALVINGS`` times, evaluated by the compiled iteration of
-    ``tuning.fit`` (a zero step), the program the run then uses. Returns (theta, moved)."""
+    ``tuning.fit`` (a zero step), the program the run then uses. Returns (theta, moved,
+    evaluation): the step's output at the returned theta, which the run starts from, or None
+    when the halvings ran out before every start was finite."""
     from tuning.fit import compile_step
 
     step = compile_step(objective, param, mode, limit, optimizer, row_shards(len(thetas)))
@@ -145,14 +147,13 @@ def finite_starts(objective, param, thetas, weights, optimizer, mode, limit):
     for _ in range(_HALVINGS):
         t = jnp.asarray(th, dtype)
         z = jnp.zeros(len(th), dtype)
-        bad = ~np.asarray(
-            step(t, z, jnp.zeros_like(t), z, jax.vmap(optimizer.init)(t), z, weights).ok
-        )
+        out = step(t, z, jnp.zeros_like(t), z, jax.vmap(optimizer.init)(t), z, weights)
+        bad = ~np.asarray(out.ok)
         if not bad.any() or bad[0]:  # start 0 refused: the run reports it
-            break
+            return th, moved, out
         th[bad] = 0.5 * (th[bad] + th[0])
         moved |= bad
-    return th, moved
+    return th, moved, None
 
 
 def summarise(final, projected, devices: int = 1) -> MultiStart:
@@ -195,8 +196,10 @@ def tune_starts(
     )
     dtype = jnp.result_type(float)
     weights = batch_tree(objective.weights, n, dtype)
+    evaluated = None
     if mode != "auto" and not kw.get("resume"):
-        thetas, moved = finite_starts(objective, param, thetas, weights, optimizer, mode, limit)
+        thetas, moved, evaluated = finite_starts(objective, param, thetas, weights, optimizer,
+                                                 mode, limit)
         projected = projected | moved
     kw = {
         "rollouts_per_grad": None,
@@ -206,6 +209,7 @@ def tune_starts(
         "callback": None,
         "min_scale": MIN_SCALE,
         "meta": None,
+        "evaluated": evaluated,
         **kw,
     }
     recs, mode, rpg, stop = run_members(
