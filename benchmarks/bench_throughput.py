@@ -22,8 +22,11 @@ In one run, on one JAX CPU device:
    of each gradient variant over the time of the vmapped forward pass, by wall clock and by
    CPU time (CPU time is the steadier figure on a shared machine), and each gradient's
    largest difference from the first reverse-mode one. By default the library's paths:
-   ``reverse_remat_step`` (every step under ``jax.checkpoint``, tuning.fit's reverse mode),
-   ``forward_jacfwd`` (``jax.jacfwd`` vmapped over N, tuning.fit's forward mode) and
+   ``reverse_remat_step`` (every step under ``jax.checkpoint``, tuning.fit's reverse mode;
+   the RK4 plant step's derivative from its hand-written adjoint, ``ladrc_jax.rk4_adjoint``),
+   ``reverse_remat_step_autodiff`` (the same with JAX's own derivative of the plant step: the
+   baseline of that adjoint), ``forward_jacfwd`` (``jax.jacfwd`` vmapped over N, tuning.fit's
+   forward mode) and
    ``forward_tangents_outer`` (``jax.jvp`` of the N-vmapped loss with a batch of 6 tangents,
    the tangent axis outside N). ``--variants all`` adds ``reverse`` (``jax.grad``, every
    step's residuals stored), ``reverse_segments`` (``rollout_loss``'s checkpointed segments
@@ -147,7 +150,7 @@ def step_cost(n_lanes: int, n_steps: int) -> dict:
     }
 
 
-def vmapped_loss(arm, scen, segment=None, checkpoint=False, remat=False):
+def vmapped_loss(arm, scen, segment=None, checkpoint=False, remat=False, adjoint=None):
     """gains -> rollout loss, for one lane (``jax.vmap`` it)."""
     import ladrc_jax as lj
     from ladrc_jax.rollout import loss_reducer
@@ -155,7 +158,7 @@ def vmapped_loss(arm, scen, segment=None, checkpoint=False, remat=False):
     def loss(g, ref):
         if remat:
             reducer = loss_reducer(ref.t.shape[0], ref.x.dtype)
-            return lj.run_loop(arm, g, ref, scen, reducer, dt=DT, remat=True)
+            return lj.run_loop(arm, g, ref, scen, reducer, dt=DT, remat=True, adjoint=adjoint)
         return lj.rollout_loss(arm, g, ref, scen, dt=DT, checkpoint=checkpoint, segment=segment)
 
     return loss
@@ -411,6 +414,7 @@ def custom_vjp_run_loop():
 LIBRARY_VARIANTS = (
     "forward_pass",
     "reverse_remat_step",
+    "reverse_remat_step_autodiff",
     "forward_jacfwd",
     "forward_tangents_outer",
 )
@@ -432,6 +436,10 @@ def sec_gradients(n_lanes: int, n_steps: int, patch=None, every: bool = False) -
         ),
         "reverse_remat_step": jax.vmap(
             jax.grad(theta_loss(vmapped_loss(arm, scen, remat=True), lad)), (0, None)
+        ),
+        "reverse_remat_step_autodiff": jax.vmap(
+            jax.grad(theta_loss(vmapped_loss(arm, scen, remat=True, adjoint=False), lad)),
+            (0, None),
         ),
         "forward_jacfwd": jax.vmap(jax.jacfwd(plain), (0, None)),
         "forward_tangents_outer": tangents_outer(plain),

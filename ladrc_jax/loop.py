@@ -43,6 +43,7 @@ from ladrc_jax.kinematics import forward_kinematics
 from ladrc_jax.observer import ESO_METHODS
 from ladrc_jax.params import ArmParams, LADRCGains, check_range, is_concrete
 from ladrc_jax.reference import Reference
+from ladrc_jax.rk4_adjoint import rk4_step
 
 __all__ = [
     "INTEGRATORS",
@@ -298,7 +299,8 @@ def check_loop(options: LoopOptions, gains) -> None:
             )
 
 
-def closed_loop(arm, gains, s: sc.Scenario, *, dt: float, options: LoopOptions = LoopOptions()):
+def closed_loop(arm, gains, s: sc.Scenario, *, dt: float, options: LoopOptions = LoopOptions(),
+                adjoint: bool = False):
     """The closed loop as a pair (init, step) of pure functions.
 
     ``init(q0, noise0, qd0=None) -> (params, plant, ctrl)`` starts the plant at ``q0`` with
@@ -308,10 +310,17 @@ def closed_loop(arm, gains, s: sc.Scenario, *, dt: float, options: LoopOptions =
     ``x`` is None and ``diverged`` False (the guard of ``run_loop`` fills them in).
     ``jax.jacobian`` of ``step`` with respect to (plant, ctrl) is the local linearisation of
     the discrete loop.
+
+    ``adjoint=True`` takes the reverse-mode derivative of the RK4 plant step (one substep)
+    from its hand-written adjoint (``ladrc_jax.rk4_adjoint``): the same values and
+    derivatives, computed with less work; forward mode (``jax.jvp``, ``jacfwd``) is then
+    refused, so it is for reverse mode only (``run_loop(remat=True)``).
     """
     controller = make_controller(gains, dt, options.eso)
     coef = arm_coefficients(plant_arm(arm, s))  # constants of the plant, computed once
-    sense, act, fric = sc.sensor(s), sc.actuator(s), sc.friction_model(s, arm)
+    sense, act = sc.sensor(s), sc.actuator(s)
+    friction, fparams = sc.friction_parts(s, arm)
+    fric = partial(friction, fparams)
     b0 = gains.b0 if isinstance(gains, LADRCGains) else jnp.zeros(2, jnp.result_type(float))
 
     def init(q0, noise0, qd0=None):
@@ -328,7 +337,10 @@ def closed_loop(arm, gains, s: sc.Scenario, *, dt: float, options: LoopOptions =
             return accelerations(coef, q, qd, tau - fric(qd))
 
         qdd = accel(plant.q, plant.qd)
-        plant_new = integrate(accel, plant, dt, options.integrator, options.substeps)
+        if adjoint and options.integrator == "rk4" and options.substeps == 1:
+            plant_new = PlantState(*rk4_step(friction, coef, fparams, plant.q, plant.qd, tau, dt))
+        else:
+            plant_new = integrate(accel, plant, dt, options.integrator, options.substeps)
         rec = StepRecord(
             inp.k,
             inp.t,
@@ -465,6 +477,7 @@ def run_loop(
     remat: bool = False,
     segment: int | None = None,
     start: PlantState | None = None,
+    adjoint: bool | None = None,
 ):
     """Roll the guarded closed loop over the whole reference and reduce it.
 
@@ -493,6 +506,8 @@ def run_loop(
         running sum: in float32 the tuning objective's reverse-mode gradient then errs by
         2.6 % of its norm at the tuner's feasible start instead of 27 % (forward mode: 1.6 %;
         ``benchmarks/bench_gradient_accuracy.py``), for 39 more numbers stored per step (LADRC).
+        The RK4 plant step then takes its reverse-mode derivative from its hand-written
+        adjoint unless ``adjoint=False``.
     segment : int, optional
         Run as checkpointed segments of this many steps (``_segmented_scan``); the reducer's
         per-step outputs are then dropped.
@@ -500,6 +515,12 @@ def run_loop(
         Initial plant state (q (2,) rad, qd (2,) rad/s); default at rest on the reference,
         ``PlantState(reference.q[0], 0)``. The controller is initialised from the sensor's
         reading of ``start.q``.
+    adjoint : bool, optional
+        The RK4 plant step's reverse-mode derivative from its hand-written adjoint
+        (``closed_loop(adjoint=True)``; default: ``remat``). The values and derivatives are
+        the same, with less work (``benchmarks/bench_throughput.py`` measures both). Like
+        ``remat=True`` itself (the parameters' pairwise sum has a custom VJP), it is for
+        reverse mode only: ``jax.jvp`` / ``jacfwd`` raise JAX's TypeError.
 
     Returns
     -------
@@ -521,7 +542,9 @@ def run_loop(
     True
     """
     dt = reference_dt(reference) if dt is None else float(dt)
-    init, loop_step = closed_loop(arm, gains, scenario, dt=dt, options=options)
+    adjoint = remat if adjoint is None else bool(adjoint)
+    kw = {"adjoint": True} if adjoint else {}
+    init, loop_step = closed_loop(arm, gains, scenario, dt=dt, options=options, **kw)
     xs = step_inputs(reference, scenario)
     if start is None:
         params, plant0, ctrl0 = init(reference.q[0], xs.noise[0])

@@ -14,6 +14,7 @@ the middles of edges 0, 2, 4, 6 (t = 1.5, 3.5, 5.5, 7.5 s) of the default octago
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -298,18 +299,32 @@ def friction_model(s: Scenario, arm=None):
     plant sees u + d - torque(qd)). Terms the arm leaves ``None`` add nothing, so an arm
     without them gives exactly the scenario's torque.
     """
-    inv_vel = 1.0 / s.friction_vel
+    torque, params = friction_parts(s, arm)
+    return partial(torque, params)
+
+
+def friction_parts(s: Scenario, arm=None):
+    """``friction_model`` as a pure function and its parameters: ``(torque, params)`` with
+    ``torque(params, qd)`` the same torque (N m); ``params`` a tuple of arrays (viscous,
+    coulomb, 1 / friction_vel[, offset]), which derivatives can reach."""
     viscous, coulomb, offset = s.viscous, s.coulomb, None
     if arm is not None:
         viscous = viscous if arm.viscous is None else viscous + arm.viscous
         coulomb = coulomb if arm.coulomb is None else coulomb + arm.coulomb
         offset = arm.tau_offset
+    params = (viscous, coulomb, 1.0 / s.friction_vel)
+    if offset is None:
+        return _friction_torque, params
+    return _friction_torque_offset, params + (offset,)
 
-    def torque(qd):
-        t = viscous * qd + coulomb * jnp.tanh(qd * inv_vel)
-        return t if offset is None else t - offset
 
-    return torque
+def _friction_torque(params, qd):
+    viscous, coulomb, inv_vel = params
+    return viscous * qd + coulomb * jnp.tanh(qd * inv_vel)
+
+
+def _friction_torque_offset(params, qd):
+    return _friction_torque(params[:3], qd) - params[3]
 
 
 def friction(s: Scenario, qd):
