@@ -402,48 +402,45 @@ def _length(xs) -> int:
     return jax.tree_util.tree_leaves(xs)[0].shape[0]
 
 
-def _carried_params(arm, loop_step, update, diverge_threshold: float):
-    """``jax.checkpoint`` ed scan body over ((LoopCarry, acc), (params, compensation)): the
-    loop parameters ride in the carry through ``_fan_out``, whose backward pass adds each
-    step's cotangent to the later steps' sum by compensated (Kahan) summation instead of
-    one running float32 sum."""
-    def body(carry, x):
-        inner, (params, comp) = carry
-        p, params, comp = _fan_out(params, comp)
-        inner, out = _guarded(arm, loop_step, p, update, diverge_threshold)(inner, x)
-        return (inner, (params, comp)), out
+def _per_step_params(arm, loop_step, update, diverge_threshold: float):
+    """``jax.checkpoint`` ed scan body over (StepInput, params): the loop parameters come in
+    with every step (``_tile``), so reverse mode returns their cotangent per step and sums
+    the steps pairwise instead of adding each step's into one running float32 sum."""
+    def body(carry, inp):
+        x, params = inp
+        return _guarded(arm, loop_step, params, update, diverge_threshold)(carry, x)
     return jax.checkpoint(body)
 
 
-@jax.custom_vjp
-def _fan_out(params, comp):
-    """(params for this step, params for the next, the compensation carried along)."""
-    return params, params, comp
+def _tile(tree, n: int):
+    """``tree``'s leaves repeated along a new leading axis of length ``n``; the cotangent of
+    the copies is summed pairwise (error growing with log2 n, not n)."""
+    return jax.tree_util.tree_map(lambda a: _tile_leaf(a, n), tree)
 
 
-def _fan_out_fwd(params, comp):
-    return (params, params, comp), None
+@partial(jax.custom_vjp, nondiff_argnums=(1,))
+def _tile_leaf(a, n: int):
+    return jnp.broadcast_to(a, (n, *jnp.shape(a)))
 
 
-def _kahan(later, now, comp):
-    """(later + now, its rounding error) by compensated summation; comp is the error of
-    ``later`` so far."""
-    if not jnp.issubdtype(jnp.result_type(now), jnp.inexact):
-        return now, comp
-    y = now - comp
-    total = later + y
-    return total, (total - later) - y
+def _tile_fwd(a, n):
+    return _tile_leaf(a, n), None
 
 
-def _fan_out_bwd(_, cts):
-    now, later, comp = cts
-    tree = jax.tree_util.tree_structure(now)
-    leaves = (jax.tree_util.tree_leaves(t) for t in (later, now, comp))
-    pairs = [_kahan(*x) for x in zip(*leaves, strict=True)]
-    return tree.unflatten([p[0] for p in pairs]), tree.unflatten([p[1] for p in pairs])
+def _tile_bwd(n, _, ct):
+    return (_pairwise_sum(ct),)
 
 
-_fan_out.defvjp(_fan_out_fwd, _fan_out_bwd)
+def _pairwise_sum(x):
+    """Sum over the leading axis as a binary tree of halves."""
+    while x.shape[0] > 1:
+        if x.shape[0] % 2:
+            x = jnp.concatenate([x, jnp.zeros_like(x[:1])])
+        x = x[0::2] + x[1::2]
+    return x[0]
+
+
+_tile_leaf.defvjp(_tile_fwd, _tile_bwd)
 
 
 def _segmented_scan(body, carry, xs, segment: int):
@@ -504,13 +501,13 @@ def run_loop(
     options : LoopOptions
     remat : bool
         ``jax.checkpoint`` every step (reverse mode recomputes the step instead of storing
-        its intermediates). Without ``segment``, the loop parameters also ride in the scan's
-        carry, and reverse mode adds each step's cotangent of them to the later steps' by
-        compensated (Kahan) summation rather than in one running sum: in float32 the tuning
-        objective's reverse-mode gradient then errs by 1.6 % of its norm at the tuner's
-        feasible start instead of 27 % (forward mode: 1.6 %;
-        ``benchmarks/bench_gradient_accuracy.py``). The RK4 plant step then takes its
-        reverse-mode derivative from its hand-written adjoint unless ``adjoint=False``.
+        its intermediates). Without ``segment``, the loop parameters are also passed in with
+        every step, so their cotangent is summed pairwise over the steps rather than in one
+        running sum: in float32 the tuning objective's reverse-mode gradient then errs by
+        2.6 % of its norm at the tuner's feasible start instead of 27 % (forward mode: 1.6 %;
+        ``benchmarks/bench_gradient_accuracy.py``), for 39 more numbers stored per step (LADRC).
+        The RK4 plant step then takes its reverse-mode derivative from its hand-written
+        adjoint unless ``adjoint=False``.
     segment : int, optional
         Run as checkpointed segments of this many steps (``_segmented_scan``); the reducer's
         per-step outputs are then dropped.
@@ -522,7 +519,7 @@ def run_loop(
         The RK4 plant step's reverse-mode derivative from its hand-written adjoint
         (``closed_loop(adjoint=True)``; default: ``remat``). The values and derivatives are
         the same, with less work (``benchmarks/bench_throughput.py`` measures both). Like
-        ``remat=True`` itself (the parameters' compensated sum has a custom VJP), it is for
+        ``remat=True`` itself (the parameters' pairwise sum has a custom VJP), it is for
         reverse mode only: ``jax.jvp`` / ``jacfwd`` raise JAX's TypeError.
 
     Returns
@@ -555,13 +552,12 @@ def run_loop(
         params, plant0, ctrl0 = init(start.q, xs.noise[0], start.qd)
     carry0 = LoopCarry(plant0, ctrl0, jnp.array(False), jnp.array(-1))
     start = (carry0, reducer.init(carry0))
-    if remat and segment is None:  # the parameters ride in the carry (_carried_params)
-        body = _carried_params(arm, loop_step, reducer.update, options.diverge_threshold)
-        comp = jax.tree_util.tree_map(jnp.zeros_like, params)
-        ((carry, acc), _), outs = jax.lax.scan(body, (start, (params, comp)), xs)
-        return reducer.finish(acc, outs, carry)
-    body = _guarded(arm, loop_step, params, reducer.update, options.diverge_threshold)
-    body = jax.checkpoint(body) if remat else body
+    if remat and segment is None:  # the parameters come with every step (_per_step_params)
+        body = _per_step_params(arm, loop_step, reducer.update, options.diverge_threshold)
+        xs = (xs, _tile(params, _length(xs)))
+    else:
+        body = _guarded(arm, loop_step, params, reducer.update, options.diverge_threshold)
+        body = jax.checkpoint(body) if remat else body
     if segment is None:
         (carry, acc), outs = jax.lax.scan(body, start, xs)
     else:

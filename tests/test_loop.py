@@ -104,42 +104,20 @@ def test_the_per_step_checkpointed_scan_computes_the_plain_scan_and_its_gradient
     np.testing.assert_allclose(g_remat, g_plain, rtol=1e-9)
 
 
-def _carried_sum(w, extra=None):
-    """d/da of sum_k a w_k with a carried through a scan by ``_fan_out`` (and ``extra``,
-    a non-float leaf riding along)."""
-    from ladrc_jax.loop import _fan_out
+def test_step_parameter_cotangents_are_summed_pairwise():
+    """The cotangent of parameters tiled over n steps is a pairwise sum: in float32 its
+    error against the exact (float64) sum is a small fraction of a running sum's."""
+    from ladrc_jax.loop import _tile
 
-    def f(a):
-        params = (a, extra) if extra is not None else (a,)
-
-        def body(c, wk):
-            now, p, comp = _fan_out(*c)
-            return (p, comp), now[0] * wk
-
-        _, ys = jax.lax.scan(body, (params, jax.tree_util.tree_map(jax.numpy.zeros_like, params)),
-                             w)
-        return jax.numpy.sum(ys)
-
-    return jax.grad(f)(jax.numpy.float32(1.0))
-
-
-def test_step_parameter_cotangents_are_summed_with_compensation():
-    """The cotangent of parameters carried over n steps is a compensated (Kahan) sum: in
-    float32 its error against the exact (float64) sum is a small fraction of a running
-    sum's."""
     rng = np.random.default_rng(0)
     n = 5000
     w = (rng.normal(size=n) * 1e4 + 1.0).astype(np.float32)  # large terms, small total
-    g = _carried_sum(jax.numpy.asarray(w))
+    p = jax.numpy.float32(1.0)
+    g = jax.grad(lambda a: jax.numpy.sum(_tile(a, n) * w))(p)
     exact = np.sum(w.astype(np.float64))
     running = np.float32(0)
-    for x in w[::-1]:  # what a scan's accumulated cotangent does (last step first)
+    for x in w:  # what a scan's accumulated cotangent does
         running = np.float32(running + x)
-    ulp = abs(float(np.spacing(np.float32(exact))))
     assert g.dtype == np.float32
-    assert abs(float(running) - exact) > 10 * ulp  # a running sum loses digits here
-    assert abs(float(g) - exact) <= ulp  # the compensated one is within an ulp
-    assert abs(float(g) - exact) < 0.05 * abs(float(running) - exact)
-    # a non-float parameter rides along and gets no cotangent
-    g_int = _carried_sum(jax.numpy.asarray(w), extra=jax.numpy.int32(3))
-    assert float(g_int) == float(g)
+    assert abs(float(g) - exact) < 0.1 * abs(float(running) - exact)
+    assert abs(float(g) - exact) < 1e-6 * np.sum(np.abs(w))

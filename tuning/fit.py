@@ -16,12 +16,12 @@ early when ``s`` falls below ``min_scale``.
 Gradient modes: ``"forward"`` (``jax.jacfwd``, one tangent per free coordinate, constant
 memory), ``"reverse"`` (``jax.value_and_grad`` with the rollout step under
 ``jax.checkpoint``), or ``"auto"``: both are compiled and timed once and the faster is used.
-In float32 the two are about as accurate (against float64, the default objective's gradient
-errs by 1.6 % of its norm at the feasible start in either mode; in reverse mode the loop
-parameters' cotangents are added over the steps by compensated summation, see
-``ladrc_jax.run_loop``; ``benchmarks/bench_gradient_accuracy.py``); auto keeps forward mode
+Forward mode is the more accurate one in float32 (against float64, the default objective's
+gradient errs by 1.6 % of its norm at the feasible start in forward mode, 2.6 % in reverse
+mode, whose loop parameters' cotangents are summed pairwise over the steps, see
+``ladrc_jax.run_loop``; ``benchmarks/bench_gradient_accuracy.py``), so auto keeps forward mode
 unless reverse mode is faster by more than ``AUTO_REVERSE_MARGIN``. For the default objective
-reverse mode is 3.7x faster per gradient on 2 cores, and ``ladrc-jax tune`` uses it by default.
+reverse mode is 3.4x faster per gradient on 2 cores, and ``ladrc-jax tune`` uses it by default.
 
 Rollout accounting: one objective value costs S rollouts (S scenarios); one gradient costs a
 fixed, documented number of rollouts per mode (``gradient_cost``): S (1 + n) in forward mode
