@@ -70,6 +70,23 @@ def test_forward_and_reverse_gradients_agree_with_finite_differences(problem):
         np.testing.assert_allclose(float(gf[0, i]), fd, rtol=1e-4)
 
 
+def test_members_get_their_own_gradients_in_reverse_mode(problem):
+    """Reverse mode evaluates K members' rollouts on one lane axis and differentiates the
+    sum of their values: each member still gets its own gradient (forward mode, vmapped
+    member by member, is the reference)."""
+    obj, p, lim = problem
+    theta = jnp.asarray(p.from_gains(LAD))
+    th = jnp.stack([theta, theta + 0.05, theta - 0.03])
+    w = jax.tree_util.tree_map(lambda x: jnp.full(3, x), obj.weights)
+    w = w._replace(effort=jnp.array([0.0, 1e-3, 1e-2]))
+    vf, gf, rf = _compile_eval(obj, p, "forward", lim)(th, w)
+    vr, gr, rr = _compile_eval(obj, p, "reverse", lim)(th, w)
+    assert gr.shape == (3, 6) and len(set(np.asarray(vr).tolist())) == 3
+    np.testing.assert_allclose(np.asarray(vr), np.asarray(vf), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(gr), np.asarray(gf), rtol=1e-8, atol=1e-8)
+    np.testing.assert_array_equal(np.asarray(rr), np.asarray(rf))
+
+
 def test_fit_lowers_the_objective_and_records_the_history(problem):
     obj, p, lim = problem
     seen, stages = [], []

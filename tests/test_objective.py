@@ -155,3 +155,27 @@ def test_custom_objective_wraps_a_function():
     lad, _ = lj.paper_gains("simulation")
     assert f.n_scenarios == 3
     np.testing.assert_allclose(float(f(lad)), 2.0 * float(np.sum(np.log(lad.wc) ** 2)))
+
+
+def test_batched_terms_are_those_of_each_gain_set(setup):
+    """K gain sets on one lane axis give the numbers of vmapping the objective over them."""
+    _, _, obj, lad, _ = setup
+    k = 3
+    gains = jax.tree_util.tree_map(
+        lambda a: jnp.stack([jnp.asarray(a, float) * (1.0 + 0.05 * i) for i in range(k)]),
+        lj.as_arrays(lad))
+    w = obj.weights._replace(effort=jnp.array([0.0, 1e-3, 1e-2]))
+    w = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(jnp.asarray(a, float), (k,)), w)
+    want = jax.vmap(obj.terms)(gains)
+    got = obj.batched_terms(gains)
+    for a, b in zip(jax.tree_util.tree_leaves(want), jax.tree_util.tree_leaves(got),
+                    strict=True):
+        assert np.shape(a) == np.shape(b) == (k, obj.n_scenarios)
+        np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-12)
+    v = obj.batched(gains, w)
+    def member(tree, i):
+        return jax.tree_util.tree_map(lambda a: a[i], tree)
+
+    each = [float(obj(member(gains, i), member(w, i))) for i in range(k)]
+    np.testing.assert_allclose(np.asarray(v), each, rtol=1e-12)
+    assert len(set(each)) == k  # the weights and gains differ between the members

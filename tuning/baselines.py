@@ -76,13 +76,17 @@ def evaluate(objective: Objective, param: Parameterization, thetas, *, weights=N
 
 
 def _batch_fn(objective, param, shards: int = 1):
-    kw = {"barrier": False} if isinstance(objective, Objective) else {}
+    """The candidates' values, (theta (B, n), w (B, ...)) -> (B,); loop constraints screen
+    candidates, so no barrier in the value. An ``Objective`` runs the batch's rollouts on one
+    lane axis (``Objective.batched``)."""
+    if isinstance(objective, Objective):
+        def values(theta, w):
+            return objective.batched(jax.vmap(param.to_gains)(theta), w, barrier=False)
+    else:
+        def values(theta, w):
+            return jax.vmap(lambda t, wi: objective(param.to_gains(t), wi))(theta, w)
 
-    def value(theta, w):  # loop constraints screen candidates; no barrier in the value
-        return objective(param.to_gains(theta), w, **kw)
-
-    return memoised_program("search value", (objective, param), lambda: jax.vmap(value), LEAF,
-                            shards)
+    return memoised_program("search value", (objective, param), lambda: values, LEAF, shards)
 
 
 _RADIUS_CHUNK = 512

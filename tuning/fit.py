@@ -225,6 +225,25 @@ def _value_and_grad_fn(objective, param, mode: str):
     raise InputError(f"mode={mode!r} is not allowed; choose one of {MODES}")
 
 
+def _members_value_and_grad(objective, param, mode: str):
+    """``jax.vmap(_value_and_grad_fn(...))`` over a member axis: (theta (K, n), w (K, ...))
+    -> (values (K,), gradients (K, n)). In reverse mode an ``Objective`` runs its members'
+    rollouts on one lane axis (``Objective.batched``): the gradient of the sum of the
+    members' values is each member's own gradient, since no member depends on another's
+    coordinates."""
+    if mode != "reverse" or not hasattr(objective, "batched"):
+        return jax.vmap(_value_and_grad_fn(objective, param, mode))
+
+    def vg(theta, w):
+        def total(th):
+            v = objective.batched(jax.vmap(param.to_gains)(th), w, remat=True)
+            return jnp.sum(v), v
+
+        (_, v), g = jax.value_and_grad(total, has_aux=True)(theta)
+        return v, g
+    return vg
+
+
 def _radius_fn(param: Parameterization, limit: StabilityLimit | None):
     def radius(theta):
         if limit is None or param.kind not in getattr(limit, "kinds", ("ladrc",)):
@@ -234,15 +253,16 @@ def _radius_fn(param: Parameterization, limit: StabilityLimit | None):
 
 
 def _compile_eval(objective, param, mode, limit):
-    """jit(vmap(theta, w -> (value, grad, radius))) over a member axis."""
+    """jit of (theta, w -> (value, grad, radius)) over a member axis (the members' values
+    and gradients as the iteration computes them, ``_members_value_and_grad``)."""
     def build():
-        vg = _value_and_grad_fn(objective, param, mode)
-        radius = _radius_fn(param, limit)
+        vg = _members_value_and_grad(objective, param, mode)
+        radius = jax.vmap(_radius_fn(param, limit))
 
-        def one(theta, w):
+        def members(theta, w):
             v, g = vg(theta, w)
             return v, g, radius(theta)
-        return jax.jit(jax.vmap(one))
+        return jax.jit(members)
     return memoised("fit eval", (objective, param, mode, limit), build)
 
 
@@ -276,7 +296,7 @@ def compile_step(objective, param, mode, limit, optimizer, shards: int = 1):
     so a later process with the same objective skips the tracing.
     """
     def build():
-        vg = _value_and_grad_fn(objective, param, mode)
+        vg = _members_value_and_grad(objective, param, mode)
         radius_fn = _radius_fn(param, limit)
         tx = optax.with_extra_args_support(optimizer)
 
@@ -286,14 +306,11 @@ def compile_step(objective, param, mode, limit, optimizer, shards: int = 1):
         applies = limit is not None and param.kind in getattr(limit, "kinds", ("ladrc",))
         rho_max = limit.rho_max if applies else np.inf
 
-        def one(theta, w):
-            v, g = vg(theta, w)
-            return v, g, radius_fn(theta)
-
         def step(theta, value, grad, radius, opt_state, scale, w):
             upd, state_try = jax.vmap(_update)(grad, opt_state, theta, value)
             theta_try = param.clip(theta + scale[:, None] * upd)
-            v, g, r = jax.vmap(one)(theta_try, w)
+            v, g = vg(theta_try, w)
+            r = jax.vmap(radius_fn)(theta_try)
             ok = (jnp.isfinite(v) & jnp.all(jnp.isfinite(g), axis=-1)
                   & jnp.all(jnp.isfinite(theta_try), axis=-1) & (r < rho_max))
             pick = partial(_pick, ok)
@@ -314,6 +331,8 @@ def _step_tree(args):
 
 def _compile_value(objective, param):
     def build():
+        if hasattr(objective, "batched"):  # the members' rollouts on one lane axis
+            return jax.jit(lambda th, w: objective.batched(jax.vmap(param.to_gains)(th), w))
         return jax.jit(jax.vmap(_value_fn(objective, param, remat=False)))
     return memoised("fit value", (objective, param), build)
 

@@ -300,16 +300,30 @@ class Objective:
         """Loop settings of the rollouts (``config.loop``)."""
         return self.config.loop
 
+    def _rollout_terms(self, gains, s, remat: bool) -> Terms:
+        """Raw terms of one rollout: ``gains`` on scenario ``s`` (both unbatched)."""
+        ref = self.reference
+        reducer = terms_reducer(s, self.config.sat_onset, ref.t.shape[0], ref.x.dtype)
+        return lj.run_loop(self.arm, gains, ref, s, reducer, dt=self.dt, options=self.options,
+                           remat=remat)
+
     def terms(self, gains, remat: bool = False) -> Terms:
         """Raw terms per scenario, each (S,)."""
-        gains, ref, dt = lj.as_arrays(gains), self.reference, self.dt
+        gains = lj.as_arrays(gains)
+        return jax.vmap(lambda s: self._rollout_terms(gains, s, remat))(self.scenarios)
 
-        def one(s):
-            reducer = terms_reducer(s, self.config.sat_onset, ref.t.shape[0], ref.x.dtype)
-            return lj.run_loop(self.arm, gains, ref, s, reducer, dt=dt, options=self.options,
-                               remat=remat)
-
-        return jax.vmap(one)(self.scenarios)
+    def batched_terms(self, gains, remat: bool = False) -> Terms:
+        """``terms`` of K gain sets (leading axis K), each (K, S), as one vmap over K x S
+        rollouts. The same numbers as ``jax.vmap(terms)``; the rollout loop then runs over
+        one lane axis instead of two nested ones, which XLA:CPU compiles into a loop about
+        1.9x faster (the reverse-mode gradient 1.8x; README, Performance)."""
+        gains = lj.as_arrays(gains)
+        k, s = jax.tree_util.tree_leaves(gains)[0].shape[0], self.n_scenarios
+        lane_gains = jax.tree_util.tree_map(lambda a: jnp.repeat(a, s, axis=0), gains)
+        lane_scen = jax.tree_util.tree_map(
+            lambda a: jnp.tile(a, (k,) + (1,) * (jnp.ndim(a) - 1)), self.scenarios)
+        t = jax.vmap(lambda g, sc: self._rollout_terms(g, sc, remat))(lane_gains, lane_scen)
+        return jax.tree_util.tree_map(lambda a: a.reshape((k, s) + a.shape[1:]), t)
 
     def concrete_terms(self, gains) -> Terms:
         """``terms(gains)`` evaluated by a compiled program kept per objective value."""
@@ -341,6 +355,15 @@ class Objective:
         j = self.reduce(self.per_scenario(self.terms(gains, remat), weights))
         if barrier and self.constraint is not None:
             j = j * (1.0 + self.constraint.barrier(gains))  # relative barrier (constraints)
+        return j
+
+    def batched(self, gains, weights: Weights, remat: bool = False, barrier: bool = True):
+        """``jax.vmap(self)(gains, weights)``, (K,), with the rollouts of all K gain sets on
+        one lane axis (``batched_terms``); ``weights`` batched along K too."""
+        terms = self.batched_terms(gains, remat)
+        j = jax.vmap(lambda t, w: self.reduce(self.per_scenario(t, w)))(terms, weights)
+        if barrier and self.constraint is not None:
+            j = j * (1.0 + jax.vmap(self.constraint.barrier)(lj.as_arrays(gains)))
         return j
 
     def breakdown(self, gains, weights: Weights | None = None) -> dict:
