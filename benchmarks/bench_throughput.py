@@ -303,7 +303,7 @@ def per_joint_closed_loop():
 
     original = loop.closed_loop
 
-    def closed_loop(arm, gains, s, *, dt, options=loop.LoopOptions()):
+    def closed_loop(arm, gains, s, *, dt, options=loop.LoopOptions(), adjoint=False):
         init, _ = original(arm, gains, s, dt=dt, options=options)
         controller = loop.make_controller(gains, dt, options.eso)
         coef = loop.arm_coefficients(loop.plant_arm(arm, s))

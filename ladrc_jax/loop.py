@@ -504,7 +504,7 @@ def run_loop(
         its intermediates). Without ``segment``, the loop parameters are also passed in with
         every step, so their cotangent is summed pairwise over the steps rather than in one
         running sum: in float32 the tuning objective's reverse-mode gradient then errs by
-        2.6 % of its norm at the tuner's feasible start instead of 27 % (forward mode: 1.6 %;
+        1.6 % of its norm at the tuner's feasible start instead of 27 % (forward mode: 1.6 %;
         ``benchmarks/bench_gradient_accuracy.py``), for 39 more numbers stored per step (LADRC).
         The RK4 plant step then takes its reverse-mode derivative from its hand-written
         adjoint unless ``adjoint=False``.
@@ -543,8 +543,7 @@ def run_loop(
     """
     dt = reference_dt(reference) if dt is None else float(dt)
     adjoint = remat if adjoint is None else bool(adjoint)
-    kw = {"adjoint": True} if adjoint else {}
-    init, loop_step = closed_loop(arm, gains, scenario, dt=dt, options=options, **kw)
+    init, loop_step = closed_loop(arm, gains, scenario, dt=dt, options=options, adjoint=adjoint)
     xs = step_inputs(reference, scenario)
     if start is None:
         params, plant0, ctrl0 = init(reference.q[0], xs.noise[0])

@@ -316,7 +316,7 @@ class Objective:
         """``terms`` of K gain sets (leading axis K), each (K, S), as one vmap over K x S
         rollouts. The same numbers as ``jax.vmap(terms)``; the rollout loop then runs over
         one lane axis instead of two nested ones, which XLA:CPU compiles into a loop about
-        1.9x faster (the reverse-mode gradient 1.8x; README, Performance)."""
+        1.9x faster for 16 gain sets (the reverse-mode gradient 1.8x; docs/tune_time.md)."""
         gains = lj.as_arrays(gains)
         k, s = jax.tree_util.tree_leaves(gains)[0].shape[0], self.n_scenarios
         lane_gains = jax.tree_util.tree_map(lambda a: jnp.repeat(a, s, axis=0), gains)
