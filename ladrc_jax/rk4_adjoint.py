@@ -36,7 +36,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from ladrc_jax.dynamics import ArmCoefficients
+from ladrc_jax.dynamics import ArmCoefficients, _bias_from, _mass_from
 from ladrc_jax.trig import sincos
 
 __all__ = ["rk4_step"]
@@ -50,11 +50,9 @@ def _stage(c: ArmCoefficients, friction, fparams, q, qd, tau):
     s1, c1 = sincos(q1)
     s2, c2 = sincos(q2)
     s12, c12 = sincos(q1 + q2)
-    m11, m12, m22 = c.m11 + c.m11_c * c2, c.m12 + c.m12_c * c2, c.m22
-    n1 = -c.a2 * s2 * (w1 * w2 + 0.5 * w2**2)
-    n2 = 0.5 * c.a2 * s2 * w1**2
-    g12 = c.a5 * s12
-    r1, r2 = t[..., 0] - (n1 + c.a4 * s1 + g12), t[..., 1] - (n2 + g12)
+    m11, m12, m22 = _mass_from(c, c2)
+    b1, b2 = _bias_from(c, s1, s2, s12, w1, w2)
+    r1, r2 = t[..., 0] - b1, t[..., 1] - b2
     inv_det = 1.0 / (m11 * m22 - m12**2)
     a = jnp.stack([(m22 * r1 - m12 * r2) * inv_det, (m11 * r2 - m12 * r1) * inv_det], axis=-1)
     return a, (s1, c1, s2, c2, s12, c12, m11, m12, m22, inv_det)
