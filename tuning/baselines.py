@@ -23,7 +23,7 @@ from ladrc_jax.program_cache import LEAF
 from tuning.cache import chunked_map, memoised_program, row_shards
 from tuning.fit import batch_tree
 from tuning.objective import Objective
-from tuning.parameterization import Parameterization
+from tuning.parameterization import Parameterization, limit_applies
 
 METHODS = ("random", "grid")
 
@@ -100,7 +100,7 @@ def _stable(param, limit, thetas) -> np.ndarray:
     input gain (``_screen``) and only the survivors checked on the whole envelope: the same
     answer, at a fraction of the cost (most draws fail at an extreme point)."""
     thetas = np.asarray(thetas)
-    if limit is None or param.kind not in getattr(limit, "kinds", ("ladrc",)) or len(thetas) == 0:
+    if not limit_applies(param, limit) or len(thetas) == 0:
         return np.ones(len(thetas), bool)
     screen = _screen(limit)
     if screen is None:

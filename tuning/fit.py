@@ -65,6 +65,7 @@ from tuning.parameterization import (
     StabilityLimit,
     check_start,
     default_limit,
+    limit_applies,
     parameterization,
 )
 from tuning.run_state import (
@@ -231,7 +232,7 @@ def _members_value_and_grad(objective, param, mode: str):
     rollouts on one lane axis (``Objective.batched``): the gradient of the sum of the
     members' values is each member's own gradient, since no member depends on another's
     coordinates."""
-    if mode != "reverse" or not hasattr(objective, "batched"):
+    if mode != "reverse" or not isinstance(objective, Objective):
         return jax.vmap(_value_and_grad_fn(objective, param, mode))
 
     def vg(theta, w):
@@ -246,7 +247,7 @@ def _members_value_and_grad(objective, param, mode: str):
 
 def _radius_fn(param: Parameterization, limit: StabilityLimit | None):
     def radius(theta):
-        if limit is None or param.kind not in getattr(limit, "kinds", ("ladrc",)):
+        if not limit_applies(param, limit):
             return jnp.zeros((), theta.dtype)
         return jnp.max(limit.radius(param.to_gains(theta))).astype(theta.dtype)
     return radius
@@ -303,7 +304,7 @@ def compile_step(objective, param, mode, limit, optimizer, shards: int = 1):
         def _update(grad, opt_state, theta, value):  # value: for schedules that read it
             return tx.update(grad, opt_state, theta, value=value)
 
-        applies = limit is not None and param.kind in getattr(limit, "kinds", ("ladrc",))
+        applies = limit_applies(param, limit)
         rho_max = limit.rho_max if applies else np.inf
 
         def step(theta, value, grad, radius, opt_state, scale, w):
@@ -331,7 +332,7 @@ def _step_tree(args):
 
 def _compile_value(objective, param):
     def build():
-        if hasattr(objective, "batched"):  # the members' rollouts on one lane axis
+        if isinstance(objective, Objective):  # the members' rollouts on one lane axis
             return jax.jit(lambda th, w: objective.batched(jax.vmap(param.to_gains)(th), w))
         return jax.jit(jax.vmap(_value_fn(objective, param, remat=False)))
     return memoised("fit value", (objective, param), build)

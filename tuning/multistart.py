@@ -33,6 +33,7 @@ import numpy as np
 
 from ladrc_jax.errors import InputError
 from tuning.cache import row_shards
+from tuning.parameterization import limit_applies
 
 __all__ = ["SPREAD", "MultiStart", "spread_starts", "project_feasible", "summarise", "tune_starts"]
 
@@ -102,7 +103,7 @@ def project_feasible(param, limit, thetas) -> tuple[np.ndarray, np.ndarray]:
     (theta (N, n), projected (N,) bool). InputError when start 0 is refused.
     """
     thetas = np.asarray(thetas, float)
-    if limit is None or param.kind not in getattr(limit, "kinds", ("ladrc",)):
+    if not limit_applies(param, limit):
         return thetas, np.zeros(len(thetas), bool)
     from tuning.baselines import radius_program
 

@@ -408,6 +408,13 @@ def project_stable(param: Parameterization, limit: StabilityLimit, gains, *,
     return param.to_gains(jnp.asarray((1 - hi) * theta0 + hi * anchor))
 
 
+def limit_applies(param: Parameterization, limit) -> bool:
+    """``limit`` (None, a ``StabilityLimit`` or a ``MarginLimit``) constrains ``param``'s
+    controller: limits carry the controller kinds they hold for (``kinds``, LADRC by
+    default)."""
+    return limit is not None and param.kind in getattr(limit, "kinds", ("ladrc",))
+
+
 def check_start(param: Parameterization, limit: StabilityLimit | None, gains,
                 on_unstable: str = "refuse"):
     """Validate a start: inside the box, and inside the stability region.
@@ -430,8 +437,7 @@ def check_start(param: Parameterization, limit: StabilityLimit | None, gains,
         raise InputError(f"on_unstable={on_unstable!r} is not allowed; choose 'refuse',"
                          " 'project' or 'checked'")
     param.check_box(gains)
-    if (on_unstable == "checked" or limit is None
-            or param.kind not in getattr(limit, "kinds", ("ladrc",))):
+    if on_unstable == "checked" or not limit_applies(param, limit):
         return gains
     if hasattr(limit, "constraints"):  # loop constraints: restore feasibility (no rollouts)
         from tuning.constraints import restore
