@@ -402,14 +402,46 @@ def _length(xs) -> int:
     return jax.tree_util.tree_leaves(xs)[0].shape[0]
 
 
-def _per_step_params(arm, loop_step, update, diverge_threshold: float):
-    """``jax.checkpoint`` ed scan body over (StepInput, params): the loop parameters come in
-    with every step (``_tile``), so reverse mode returns their cotangent per step and sums
-    the steps pairwise instead of adding each step's into one running float32 sum."""
-    def body(carry, inp):
-        x, params = inp
-        return _guarded(arm, loop_step, params, update, diverge_threshold)(carry, x)
-    return jax.checkpoint(body)
+PARAM_BLOCK = 8  # steps per block of ``_params_by_block``
+
+
+def _params_by_block(body_of, carry, xs, params, block: int = PARAM_BLOCK):
+    """``lax.scan`` of the ``jax.checkpoint`` ed body ``body_of(params)`` over ``xs``, with
+    the loop parameters passed in once per block of ``block`` steps (``_tile``).
+
+    Reverse mode then adds a block's parameter cotangents in one running sum of ``block``
+    terms and sums the blocks' totals pairwise, instead of one running float32 sum over all
+    the steps (which loses digits) or a cotangent stored per step (which costs memory
+    traffic). The steps are padded to whole blocks with copies of the last input; a padded
+    step leaves the carry as it was and its outputs are dropped. Returns (carry, outs)."""
+    n = _length(xs)
+    m = -(-n // block)
+    pad = m * block - n
+    step = jax.checkpoint(lambda p, c, x: body_of(p)(c, x))
+    if pad:
+        xs = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, _repeat_last(a, pad)]), xs)
+        xs, step = (xs, jnp.arange(m * block) < n), _skip_padded(step)
+
+    def run(c, inp):
+        x, p = inp
+        return jax.lax.scan(partial(step, p), c, x)
+
+    blocks = jax.tree_util.tree_map(lambda a: a.reshape((m, block) + a.shape[1:]), xs)
+    carry, outs = jax.lax.scan(run, carry, (blocks, _tile(params, m)))
+    return carry, jax.tree_util.tree_map(lambda a: a.reshape((m * block,) + a.shape[2:])[:n], outs)
+
+
+def _repeat_last(a, k: int):
+    return jnp.broadcast_to(a[-1:], (k,) + a.shape[1:])
+
+
+def _skip_padded(step):
+    """``step(p, c, x)`` over inputs (x, valid): a step that is not valid keeps ``c``."""
+    def masked(p, c, inp):
+        x, valid = inp
+        new, out = step(p, c, x)
+        return jax.tree_util.tree_map(partial(jnp.where, valid), new, c), out
+    return masked
 
 
 def _tile(tree, n: int):
@@ -501,13 +533,14 @@ def run_loop(
     options : LoopOptions
     remat : bool
         ``jax.checkpoint`` every step (reverse mode recomputes the step instead of storing
-        its intermediates). Without ``segment``, the loop parameters are also passed in with
-        every step, so their cotangent is summed pairwise over the steps rather than in one
-        running sum: in float32 the tuning objective's reverse-mode gradient then errs by
-        1.6 % of its norm at the tuner's feasible start instead of 27 % (forward mode: 1.6 %;
-        ``benchmarks/bench_gradient_accuracy.py``), for 39 more numbers stored per step (LADRC).
-        The RK4 plant step then takes its reverse-mode derivative from its hand-written
-        adjoint unless ``adjoint=False``.
+        its intermediates). Without ``segment``, the loop parameters are also passed in once
+        per block of ``PARAM_BLOCK`` steps (``_params_by_block``), so their cotangent is
+        summed in a running sum within a block and pairwise over the blocks rather than in
+        one running sum over the run: in float32 the tuning objective's reverse-mode
+        gradient then errs by 1.7 % of its norm at the tuner's feasible start instead of
+        27 % (forward mode: 1.6 %; ``benchmarks/bench_gradient_accuracy.py``), for 39 more
+        numbers stored per block (LADRC). The RK4 plant step then takes its reverse-mode
+        derivative from its hand-written adjoint unless ``adjoint=False``.
     segment : int, optional
         Run as checkpointed segments of this many steps (``_segmented_scan``); the reducer's
         per-step outputs are then dropped.
@@ -551,13 +584,14 @@ def run_loop(
         params, plant0, ctrl0 = init(start.q, xs.noise[0], start.qd)
     carry0 = LoopCarry(plant0, ctrl0, jnp.array(False), jnp.array(-1))
     start = (carry0, reducer.init(carry0))
-    if remat and segment is None:  # the parameters come with every step (_per_step_params)
-        body = _per_step_params(arm, loop_step, reducer.update, options.diverge_threshold)
-        xs = (xs, _tile(params, _length(xs)))
-    else:
-        body = _guarded(arm, loop_step, params, reducer.update, options.diverge_threshold)
-        body = jax.checkpoint(body) if remat else body
-    if segment is None:
+
+    def body_of(p):
+        return _guarded(arm, loop_step, p, reducer.update, options.diverge_threshold)
+
+    body = jax.checkpoint(body_of(params)) if remat else body_of(params)
+    if remat and segment is None:  # the parameters come once per block of steps
+        (carry, acc), outs = _params_by_block(body_of, start, xs, params)
+    elif segment is None:
         (carry, acc), outs = jax.lax.scan(body, start, xs)
     else:
         (carry, acc), outs = _segmented_scan(body, start, xs, segment), None

@@ -86,7 +86,8 @@ def test_checkpointed_segments_compute_the_plain_scan():
 
 
 def test_the_per_step_checkpointed_scan_computes_the_plain_scan_and_its_gradient():
-    """remat=True (the tuner's reverse mode: parameters passed in with every step): the loss
+    """remat=True (the tuner's reverse mode: parameters passed in once per block of steps;
+    SHORT_PLAN's length is not a whole number of blocks, so the padding is used): the loss
     and the reverse-mode gradient of the plain scan (float64; compiled differently, so equal
     to rounding, not to the bit)."""
     ref = lj.octagon_reference(ARM, plan=SHORT_PLAN)
@@ -102,6 +103,46 @@ def test_the_per_step_checkpointed_scan_computes_the_plain_scan_and_its_gradient
     assert float(v_remat) == pytest.approx(float(v_plain), rel=1e-12)
     assert np.all(np.asarray(g_plain) != 0)
     np.testing.assert_allclose(g_remat, g_plain, rtol=1e-9)
+
+
+@pytest.mark.parametrize("n", [3, 8, 24, 29])
+def test_blocks_of_steps_compute_the_plain_scan(n):
+    """_params_by_block (blocks of 8 steps; n shorter than a block, whole blocks, a padded
+    last block): the carry, every step's output and the gradient with respect to the
+    parameters and the start of the scan over single steps (float64)."""
+    from ladrc_jax.loop import _params_by_block
+
+    rng = np.random.default_rng(n)
+    xs = {"a": jax.numpy.asarray(rng.normal(size=(n, 2))), "k": jax.numpy.arange(n)}
+
+    def body_of(p):
+        def body(c, x):
+            new = jax.numpy.sin(c * p["w"]) + x["a"] * p["v"]
+            return new, (new ** 2, x["k"])
+        return body
+
+    def both(p, c0):
+        plain = jax.lax.scan(body_of(p), c0, xs)
+        blocked = _params_by_block(body_of, c0, xs, p, block=8)
+        return plain, blocked
+
+    p = {"w": jax.numpy.asarray([0.9, 1.1]), "v": jax.numpy.asarray(0.3)}
+    c0 = jax.numpy.asarray([0.2, -0.4])
+    plain, blocked = both(p, c0)
+    for a, b in zip(jax.tree_util.tree_leaves(plain), jax.tree_util.tree_leaves(blocked),
+                    strict=True):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(b, a, rtol=1e-13, atol=1e-15)
+
+    def loss(p, c0, which):
+        carry, (sq, _) = both(p, c0)[which]
+        return jax.numpy.sum(carry) + jax.numpy.sum(sq * jax.numpy.arange(1, n + 1)[:, None])
+
+    g_plain, g_blocked = (jax.grad(loss, argnums=(0, 1))(p, c0, w) for w in (0, 1))
+    for a, b in zip(jax.tree_util.tree_leaves(g_plain), jax.tree_util.tree_leaves(g_blocked),
+                    strict=True):
+        assert np.all(np.asarray(a) != 0)
+        np.testing.assert_allclose(b, a, rtol=1e-12)
 
 
 def test_step_parameter_cotangents_are_summed_pairwise():
