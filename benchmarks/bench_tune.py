@@ -144,7 +144,7 @@ def main(argv=None) -> int:
                 f" {s['best_start']}), default start {s['default_objective']:.5g}, median"
                 f" {s['median_objective']:.5g}, worst {s['worst_objective']:.5g};"
                 f" {s['in_best_basin']}/{s['n']} in the best basin, the default start"
-                f" {'is' if s['default_in_best_basin'] else 'is not'}"
+                f" {'is in it' if s['default_in_best_basin'] else 'is not in it'}"
             )
     if args.root is not None:
         other, this = res["other: warm (default)"][0], res["warm (default)"][0]
