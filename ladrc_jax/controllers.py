@@ -58,13 +58,26 @@ class PIDState(NamedTuple):
 
 def ladrc_law(gains: LADRCGains, z, ref):
     """Control law (23): u = (qdd_r + wc^2 (q_r - z1) + 2 wc (qd_r - z2) - z3) / b0."""
+    return _law(gains.wc, gains.b0, z, ref)
+
+
+def _law(wc, b0, z, ref):
     q_r, qd_r, qdd_r = ref
-    wc = gains.wc
-    return (qdd_r + wc**2 * (q_r - z[..., 0]) + 2 * wc * (qd_r - z[..., 1]) - z[..., 2]) / gains.b0
+    return (qdd_r + wc**2 * (q_r - z[..., 0]) + 2 * wc * (qd_r - z[..., 1]) - z[..., 2]) / b0
 
 
-def ladrc(dt: float, eso: str = "zoh") -> Controller:
-    """LADRC of eq. (22)-(23) with the observer discretised by ``eso`` (see ``observer``)."""
+def ladrc(dt: float, eso: str = "zoh", adjoint: bool = False) -> Controller:
+    """LADRC of eq. (22)-(23) with the observer discretised by ``eso`` (see ``observer``).
+
+    ``adjoint=True``: the observer update and the law take their reverse-mode derivatives
+    from hand-written adjoints (``ladrc_jax.ladrc_adjoint``; the same values and
+    derivatives, for reverse mode only)."""
+    if adjoint:
+        from ladrc_jax import ladrc_adjoint  # (here: that module builds on this one)
+
+        update, law = ladrc_adjoint.eso_update, ladrc_adjoint.ladrc_law
+    else:
+        update, law = eso_update, _law
 
     def init(gains: LADRCGains, y0):
         mats = discrete_eso(gains.wo, gains.b0, dt, eso, gains.alpha)
@@ -75,10 +88,10 @@ def ladrc(dt: float, eso: str = "zoh") -> Controller:
         gains, mats = params
         if eso == "euler_delayed":
             z = state.z
-            u, _ = actuator(ladrc_law(gains, z, ref))
-            return LADRCState(eso_update(mats, z, u, y), u), u, z
-        z = eso_update(mats, state.z, state.u, y)
-        u, _ = actuator(ladrc_law(gains, z, ref))
+            u, _ = actuator(law(gains.wc, gains.b0, z, ref))
+            return LADRCState(update(mats, z, u, y), u), u, z
+        z = update(mats, state.z, state.u, y)
+        u, _ = actuator(law(gains.wc, gains.b0, z, ref))
         return LADRCState(z, u), u, z
 
     return Controller(init, step)
@@ -137,11 +150,11 @@ def replay() -> Controller:
     return Controller(init, step)
 
 
-def make_controller(gains, dt: float, eso: str = "zoh") -> Controller:
+def make_controller(gains, dt: float, eso: str = "zoh", adjoint: bool = False) -> Controller:
     """The controller matching the type of ``gains`` (LADRCGains, PIDGains or
-    ReplayTorques)."""
+    ReplayTorques); ``adjoint`` as for ``ladrc`` (the other two have none)."""
     if isinstance(gains, LADRCGains):
-        return ladrc(dt, eso)
+        return ladrc(dt, eso, adjoint)
     if isinstance(gains, PIDGains):
         return pid(dt)
     if isinstance(gains, ReplayTorques):

@@ -311,12 +311,13 @@ def closed_loop(arm, gains, s: sc.Scenario, *, dt: float, options: LoopOptions =
     ``jax.jacobian`` of ``step`` with respect to (plant, ctrl) is the local linearisation of
     the discrete loop.
 
-    ``adjoint=True`` takes the reverse-mode derivative of the RK4 plant step (one substep)
-    from its hand-written adjoint (``ladrc_jax.rk4_adjoint``): the same values and
+    ``adjoint=True`` takes the reverse-mode derivatives of the RK4 plant step (one substep)
+    and of the LADRC observer update and control law from their hand-written adjoints
+    (``ladrc_jax.rk4_adjoint``, ``ladrc_jax.ladrc_adjoint``): the same values and
     derivatives, computed with less work; forward mode (``jax.jvp``, ``jacfwd``) is then
     refused, so it is for reverse mode only (``run_loop(remat=True)``).
     """
-    controller = make_controller(gains, dt, options.eso)
+    controller = make_controller(gains, dt, options.eso, adjoint)
     coef = arm_coefficients(plant_arm(arm, s))  # constants of the plant, computed once
     sense, act = sc.sensor(s), sc.actuator(s)
     friction, fparams = sc.friction_parts(s, arm)
@@ -539,8 +540,9 @@ def run_loop(
         one running sum over the run: in float32 the tuning objective's reverse-mode
         gradient then errs by 1.7 % of its norm at the tuner's feasible start instead of
         27 % (forward mode: 1.6 %; ``benchmarks/bench_gradient_accuracy.py``), for 39 more
-        numbers stored per block (LADRC). The RK4 plant step then takes its reverse-mode
-        derivative from its hand-written adjoint unless ``adjoint=False``.
+        numbers stored per block (LADRC). The RK4 plant step, the observer and the law then
+        take their reverse-mode derivatives from hand-written adjoints unless
+        ``adjoint=False``.
     segment : int, optional
         Run as checkpointed segments of this many steps (``_segmented_scan``); the reducer's
         per-step outputs are then dropped.
@@ -549,8 +551,9 @@ def run_loop(
         ``PlantState(reference.q[0], 0)``. The controller is initialised from the sensor's
         reading of ``start.q``.
     adjoint : bool, optional
-        The RK4 plant step's reverse-mode derivative from its hand-written adjoint
-        (``closed_loop(adjoint=True)``; default: ``remat``). The values and derivatives are
+        The reverse-mode derivatives of the RK4 plant step and of the LADRC observer and
+        law from their hand-written adjoints (``closed_loop(adjoint=True)``; default:
+        ``remat``). The values and derivatives are
         the same, with less work (``benchmarks/bench_throughput.py`` measures both). Like
         ``remat=True`` itself (the parameters' pairwise sum has a custom VJP), it is for
         reverse mode only: ``jax.jvp`` / ``jacfwd`` raise JAX's TypeError.
