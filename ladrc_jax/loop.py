@@ -538,7 +538,7 @@ def run_loop(
         per block of ``PARAM_BLOCK`` steps (``_params_by_block``), so their cotangent is
         summed in a running sum within a block and pairwise over the blocks rather than in
         one running sum over the run: in float32 the tuning objective's reverse-mode
-        gradient then errs by 1.7 % of its norm at the tuner's feasible start instead of
+        gradient then errs by 2.2 % of its norm at the tuner's feasible start instead of
         27 % (forward mode: 1.6 %; ``benchmarks/bench_gradient_accuracy.py``), for 39 more
         numbers stored per block (LADRC). The RK4 plant step, the observer and the law then
         take their reverse-mode derivatives from hand-written adjoints unless
@@ -591,10 +591,11 @@ def run_loop(
     def body_of(p):
         return _guarded(arm, loop_step, p, reducer.update, options.diverge_threshold)
 
-    body = jax.checkpoint(body_of(params)) if remat else body_of(params)
     if remat and segment is None:  # the parameters come once per block of steps
         (carry, acc), outs = _params_by_block(body_of, start, xs, params)
-    elif segment is None:
+        return reducer.finish(acc, outs, carry)
+    body = jax.checkpoint(body_of(params)) if remat else body_of(params)
+    if segment is None:
         (carry, acc), outs = jax.lax.scan(body, start, xs)
     else:
         (carry, acc), outs = _segmented_scan(body, start, xs, segment), None

@@ -63,7 +63,8 @@ def test_law_vjp_matches_jax_autodiff(seed):
 
 
 def test_gradients_match_central_differences():
-    """d/d(wc_1, b0_2) of a weighted sum of one observer update followed by the law."""
+    """The derivatives with respect to a scale of the estimate and wc_1 of a weighted sum
+    of one observer update followed by the law."""
     (mats, z, u, y), (wc, b0, _, ref) = _eso_inputs(3), _law_inputs(3)
     w = jnp.asarray([0.7, -1.3])
 
