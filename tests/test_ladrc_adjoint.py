@@ -1,5 +1,6 @@
 """The LADRC observer update's and control law's hand-written adjoints against JAX's own
-derivative, central differences and forward mode (float64, tests/conftest.py)."""
+derivative and central differences; forward mode through them is refused (float64,
+tests/conftest.py)."""
 
 import jax
 import jax.numpy as jnp
@@ -80,9 +81,10 @@ def test_gradients_match_central_differences():
 
 
 @pytest.mark.parametrize("eso", ["zoh", "euler", "euler_delayed"])
-def test_rollout_gradient_agrees_with_autodiff_and_forward_mode(eso):
+def test_rollout_gradient_agrees_with_autodiff(eso):
     """A short saturating rollout (every observer form): the gradient with respect to all
-    the LADRC gains with the adjoints, with JAX's derivatives and by forward mode."""
+    the LADRC gains with the adjoints and with JAX's derivatives (forward mode agrees with
+    both: tests/test_rk4_adjoint.py, whose rollouts use these adjoints too)."""
     arm = lj.ArmParams(payload=0.4)
     ref = lj.octagon_reference(arm, plan=lj.OctagonPlan(approach_time=0.2, segment_time=0.1,
                                                         hold_time=0.0))
@@ -102,10 +104,8 @@ def test_rollout_gradient_agrees_with_autodiff_and_forward_mode(eso):
     x = jnp.stack([jnp.asarray(gains.wc), jnp.asarray(gains.wo), jnp.asarray(gains.b0)])
     hand = jax.grad(lambda x: loss(x, True))(x)
     auto = jax.grad(lambda x: loss(x, True, False))(x)
-    fwd = jax.jacfwd(lambda x: loss(x, False))(x)
     assert np.all(np.isfinite(hand)) and np.all(np.asarray(hand) != 0)
     np.testing.assert_allclose(np.asarray(hand), np.asarray(auto), rtol=1e-10)
-    np.testing.assert_allclose(np.asarray(hand), np.asarray(fwd), rtol=1e-8)
 
 
 def test_forward_mode_is_refused():
