@@ -459,7 +459,7 @@ def sec_gradients(n_lanes: int, n_steps: int, patch=None, every: bool = False) -
         t0 = time.perf_counter()
         compiled = jax.jit(f).lower(th, ref).compile()
         comp = time.perf_counter() - t0
-        wall, cpu = timed(compiled, th, ref, repeat=2 if name != "forward_pass" else 5)
+        wall, cpu = timed(compiled, th, ref, repeat=5)  # the best of 5, as for the forward pass
         out[name] = {
             "wall_s": wall,
             "cpu_s": cpu,

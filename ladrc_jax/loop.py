@@ -34,6 +34,7 @@ from typing import Any, Callable, NamedTuple, Protocol
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.ad_checkpoint import checkpoint_name
 
 from ladrc_jax import scenarios as sc
 from ladrc_jax.controllers import make_controller
@@ -385,7 +386,9 @@ def _guarded(arm, loop_step, params, update, diverge_threshold: float):
         ok = _all_finite((plant_new, ctrl_new)) & jnp.all(
             jnp.abs(plant_new.q - inp.q_r) < diverge_threshold
         )
-        now = loop.diverged | ~ok
+        # named, so that reverse mode keeps it (``_SAVED``) instead of recomputing the plant
+        # step's new state only to test it again
+        now = checkpoint_name(loop.diverged | ~ok, "diverged")
         keep = partial(jnp.where, now)
         plant_next = jax.tree_util.tree_map(keep, loop.plant, plant_new)
         ctrl_next = jax.tree_util.tree_map(keep, loop.ctrl, ctrl_new)
@@ -404,6 +407,10 @@ def _length(xs) -> int:
 
 
 PARAM_BLOCK = 8  # steps per block of ``_params_by_block``
+# what a checkpointed step keeps for the backward pass besides its inputs: the divergence
+# flag (one bool per lane and step), without which the backward pass computes the plant's new
+# state (four RK4 stages) again just to test it
+_SAVED = jax.checkpoint_policies.save_only_these_names("diverged")
 
 
 def _params_by_block(body_of, carry, xs, params, block: int = PARAM_BLOCK):
@@ -418,7 +425,7 @@ def _params_by_block(body_of, carry, xs, params, block: int = PARAM_BLOCK):
     n = _length(xs)
     m = -(-n // block)
     pad = m * block - n
-    step = jax.checkpoint(lambda p, c, x: body_of(p)(c, x))
+    step = jax.checkpoint(lambda p, c, x: body_of(p)(c, x), policy=_SAVED)
     if pad:
         xs = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, _repeat_last(a, pad)]), xs)
         xs, step = (xs, jnp.arange(m * block) < n), _skip_padded(step)

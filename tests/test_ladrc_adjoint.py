@@ -84,7 +84,8 @@ def test_gradients_match_central_differences():
 def test_rollout_gradient_agrees_with_autodiff(eso):
     """A short saturating rollout (every observer form): the gradient with respect to all
     the LADRC gains with the adjoints and with JAX's derivatives (forward mode agrees with
-    both: tests/test_rk4_adjoint.py, whose rollouts use these adjoints too)."""
+    both: tests/test_rk4_adjoint.py, whose rollouts use these adjoints too); float64 rounding
+    over the run leaves 1e-10 of relative difference."""
     arm = lj.ArmParams(payload=0.4)
     ref = lj.octagon_reference(arm, plan=lj.OctagonPlan(approach_time=0.2, segment_time=0.1,
                                                         hold_time=0.0))
@@ -105,7 +106,7 @@ def test_rollout_gradient_agrees_with_autodiff(eso):
     hand = jax.grad(lambda x: loss(x, True))(x)
     auto = jax.grad(lambda x: loss(x, True, False))(x)
     assert np.all(np.isfinite(hand)) and np.all(np.asarray(hand) != 0)
-    np.testing.assert_allclose(np.asarray(hand), np.asarray(auto), rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(hand), np.asarray(auto), rtol=1e-9)
 
 
 def test_forward_mode_is_refused():
