@@ -492,7 +492,7 @@ def _segmented_scan(body, carry, xs, segment: int):
     n = _length(xs)
     m = n // segment
 
-    step = jax.checkpoint(lambda c, x: (body(c, x)[0], None), prevent_cse=False)
+    step = jax.checkpoint(lambda c, x: (body(c, x)[0], None), prevent_cse=False, policy=_SAVED)
 
     def run(c, x):
         return jax.lax.scan(step, c, x)[0], None

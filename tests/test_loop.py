@@ -105,10 +105,12 @@ def test_the_per_step_checkpointed_scan_computes_the_plain_scan_and_its_gradient
     np.testing.assert_allclose(g_remat, g_plain, rtol=1e-9)
 
 
-def test_a_diverging_runs_reverse_mode_gradient_is_the_plain_scans():
-    """remat=True keeps each step's divergence flag for the backward pass instead of
-    computing it again (loop._SAVED): through a run that diverges part-way, its value and
-    gradient are the plain scan's (float64)."""
+@pytest.mark.parametrize("kw", [{"remat": True}, {"segment": 37}])
+def test_a_diverging_runs_reverse_mode_gradient_is_the_plain_scans(kw):
+    """A checkpointed step keeps its divergence flag for the backward pass instead of
+    computing it again (loop._SAVED; the tuner's remat=True and rollout_loss's segments):
+    through a run that diverges part-way, the value and gradient are the plain scan's
+    (float64)."""
     bare = ARM._replace(armature=(0.0, 0.0))
     ref = lj.octagon_reference(bare, plan=SHORT_PLAN)
     s = lj.scenario("nominal")
@@ -117,17 +119,17 @@ def test_a_diverging_runs_reverse_mode_gradient_is_the_plain_scans():
                                      + 1e-6 * jax.numpy.sum(r.u ** 2), None),
                      lambda acc, outs, c: (acc, c.first))
 
-    def loss(wc, remat):
-        value, first = lj.run_loop(bare, LAD._replace(wc=wc), ref, s, red, remat=remat)
-        return value, first
+    def loss(wc, checkpointed):
+        options = kw if checkpointed else {}
+        return lj.run_loop(bare, LAD._replace(wc=wc), ref, s, red, **options)
 
     vg = jax.jit(jax.value_and_grad(loss, has_aux=True), static_argnums=1)
     wc = jax.numpy.asarray(LAD.wc)
-    ((v_remat, first), g_remat), ((v_plain, _), g_plain) = (vg(wc, r) for r in (True, False))
+    ((v_ckpt, first), g_ckpt), ((v_plain, _), g_plain) = (vg(wc, c) for c in (True, False))
     assert 0 < int(first) < ref.t.shape[0] - 2  # it diverges part-way
-    assert float(v_remat) == pytest.approx(float(v_plain), rel=1e-12)
+    assert float(v_ckpt) == pytest.approx(float(v_plain), rel=1e-12)
     assert np.all(np.asarray(g_plain) != 0) and np.all(np.isfinite(np.asarray(g_plain)))
-    np.testing.assert_allclose(g_remat, g_plain, rtol=1e-9)
+    np.testing.assert_allclose(g_ckpt, g_plain, rtol=1e-9)
 
 
 @pytest.mark.parametrize("n", [3, 8, 24, 29])
