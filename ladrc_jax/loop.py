@@ -547,11 +547,11 @@ def run_loop(
         one running sum over the run: in float32 the tuning objective's reverse-mode
         gradient then errs by 2.2 % of its norm at the tuner's feasible start instead of
         27 % (forward mode: 1.6 %; ``benchmarks/bench_gradient_accuracy.py``), for 39 more
-        numbers stored per block (LADRC). A step keeps its divergence flag for the
-        backward pass (one bool per step), which then need not integrate the plant again to
-        test it. The RK4 plant step, the observer and the law then
+        numbers stored per block (LADRC). The RK4 plant step, the observer and the law then
         take their reverse-mode derivatives from hand-written adjoints unless
-        ``adjoint=False``.
+        ``adjoint=False``. A checkpointed step (here and with ``segment``) keeps its
+        divergence flag for the backward pass (one bool per step), which then need not
+        integrate the plant again to test it.
     segment : int, optional
         Run as checkpointed segments of this many steps (``_segmented_scan``); the reducer's
         per-step outputs are then dropped.
