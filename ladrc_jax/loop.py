@@ -603,7 +603,7 @@ def run_loop(
     if remat and segment is None:  # the parameters come once per block of steps
         (carry, acc), outs = _params_by_block(body_of, start, xs, params)
         return reducer.finish(acc, outs, carry)
-    body = jax.checkpoint(body_of(params)) if remat else body_of(params)
+    body = body_of(params)  # with ``segment``, _segmented_scan checkpoints every step
     if segment is None:
         (carry, acc), outs = jax.lax.scan(body, start, xs)
     else:
