@@ -169,8 +169,9 @@ def test_results_identical_on_one_and_two_devices():
             np.testing.assert_array_equal(one.data[k], two.data[k], err_msg=k)
         print("IDENTICAL")
     """)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_PLATFORMS="cpu")
+    # added to the suite's XLA_FLAGS (tests/conftest.py: compile fast), not instead of them
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2"
+    env = dict(os.environ, XLA_FLAGS=flags.strip(), JAX_PLATFORMS="cpu")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                        timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
