@@ -12,7 +12,8 @@ Policy:
   ``LADRC_JAX_CACHE=0`` turns it off; ``LADRC_JAX_CACHE=DIR`` puts it in DIR; a cache directory
   set through JAX's own ``JAX_COMPILATION_CACHE_DIR`` is used as it is.
 - Importing the library writes nothing: call ``enable_compilation_cache()`` to use the cache
-  from Python.
+  from Python, or ``cli_compilation_cache()`` for the command line's choice and everything it
+  keeps (below), as the notebooks do.
 
 The command line also keeps the results of deterministic setup steps (the plan's reference,
 the feasible start) and the traced programs of the tuning run (``ladrc_jax.program_cache``:
@@ -75,7 +76,8 @@ def cli_compilation_cache(environ=None) -> Path | None:
     """The command line's choice (module docstring): the directory in use, or None (off).
 
     The value cache of setup results (``ladrc_jax.value_cache``) follows it, in the
-    subdirectory ``values``."""
+    subdirectory ``values``, and with it the stored programs (``ladrc_jax.program_cache``).
+    Call it before the programs to be kept are compiled (a notebook: in its first cell)."""
     from ladrc_jax.value_cache import disable_value_cache, enable_value_cache
 
     path = _cli_cache_dir(os.environ if environ is None else environ)
