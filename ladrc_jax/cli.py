@@ -7,7 +7,9 @@ null and ``diverged`` true); 1 a bug (the traceback is printed); 128 + N killed 
 after saving what can be saved (130 for Ctrl-C, 143 for SIGTERM). Every file and key written
 is listed in docs/outputs.md. With the environment variable ``LADRC_JAX_QUICK=1`` every
 command runs with short settings (fewer iterations and points, a shorter path): a smoke test
-of an installation, not results. Other packages add subcommands through the entry-point group
+of an installation, not results. Every command keeps its compiled programs in a cache
+directory, pruned at its end to a size limit (``ladrc_jax.compile_cache``: ``LADRC_JAX_CACHE``,
+``LADRC_JAX_CACHE_MAX_MB``). Other packages add subcommands through the entry-point group
 ``ladrc_jax.commands``: each entry point is a function ``register(subparsers)`` that adds a
 parser and sets ``func=callable(args) -> int`` as its default.
 
@@ -234,9 +236,14 @@ def run_demo(args) -> int:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from ladrc_jax.compile_cache import cli_compilation_cache
+    from ladrc_jax.compile_cache import cli_cache_limit, cli_compilation_cache
 
-    cli_compilation_cache()  # before the first compilation (README: compilation cache)
+    try:
+        limit = cli_cache_limit()
+    except InputError as exc:
+        print(f"ladrc-jax {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    cache = cli_compilation_cache()  # before the first compilation (README: compilation cache)
     if os.environ.get(QUICK_ENV, "0") not in ("", "0") and getattr(args, "quick", None):
         args.quick(args)
     try:
@@ -249,6 +256,20 @@ def main(argv=None) -> int:
         signum = getattr(exc, "signum", 2)  # tuning.checkpoint.Terminated carries it
         print("ladrc-jax: interrupted", file=sys.stderr)
         return 128 + signum
+    finally:
+        _prune(cache, limit)
+
+
+def _prune(cache, limit: float) -> None:
+    """Keep the cache directory within ``limit`` bytes (``compile_cache.cli_prune``); a
+    directory that cannot be scanned or written is left as it is."""
+    from ladrc_jax.compile_cache import cli_prune
+
+    if cache is not None:
+        try:
+            cli_prune(cache, limit)
+        except OSError:
+            pass
 
 
 if __name__ == "__main__":
