@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ladrc_jax.errors import InputError
-from ladrc_jax.kinematics import forward_kinematics, jacobian, jacobian_dot
+from ladrc_jax.kinematics import forward_kinematics, inverse_kinematics, jacobian, jacobian_dot
 from ladrc_jax.params import ArmParams, check_finite, check_range, check_shape
 from ladrc_jax.precision import float64
 from ladrc_jax.reference import Reference
@@ -101,12 +101,9 @@ def _rows(P, V, A, k0: int, n: int, dt, start_ramp: float):
 @jax.jit
 def ik_branch(arm: ArmParams, p, elbow):
     """Analytic inverse kinematics with cos(theta2) clipped to [-1, 1] (round-off at the
-    workspace boundary); ``elbow`` = +1 / -1 for the theta2 >= 0 / <= 0 branch."""
-    x, y = p[..., 0], p[..., 1]
-    c = jnp.clip((x**2 + y**2 - arm.l1**2 - arm.l2**2) / (2 * arm.l1 * arm.l2), -1.0, 1.0)
-    t2 = elbow * jnp.arccos(c)
-    t1 = jnp.arctan2(x, -y) - jnp.arctan2(arm.l2 * jnp.sin(t2), arm.l1 + arm.l2 * jnp.cos(t2))
-    return jnp.stack([t1, t2], axis=-1)
+    workspace boundary); ``elbow`` = +1 / -1 for the theta2 >= 0 / <= 0 branch
+    (``kinematics.inverse_kinematics`` with ``clip=True``)."""
+    return inverse_kinematics(arm, p, elbow, clip=True)
 
 
 def _blend(arm, q0, P, V, A, kb: int, dt, c2, ramp_time: float, blend_time, start_ramp: float):

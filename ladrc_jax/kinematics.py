@@ -57,22 +57,25 @@ def manipulability(arm: ArmParams, q):
     return jnp.abs(jnp.sin(jnp.asarray(q)[..., 1]))
 
 
-def inverse_kinematics(arm: ArmParams, p, elbow: int = 1):
+def inverse_kinematics(arm: ArmParams, p, elbow: int = 1, clip: bool = False):
     """Analytic inverse kinematics for both elbow branches.
 
     Parameters
     ----------
     p : (..., 2) end-effector positions (m), inside the annulus |l1 - l2| <= r <= l1 + l2.
-    elbow : +1 for theta2 >= 0, -1 for theta2 <= 0.
+    elbow : +1 for theta2 >= 0, -1 for theta2 <= 0 (an array of signs broadcasts).
+    clip : clip cos(theta2) to [-1, 1], so that a position past the annulus by round-off
+        gets the stretched or folded arm instead of NaN.
 
     Returns
     -------
-    (..., 2) joint angles (rad); NaN where ``p`` is out of reach.
+    (..., 2) joint angles (rad); NaN where ``p`` is out of reach (unless ``clip``).
     """
     p = jnp.asarray(p)
     x, y = p[..., 0], p[..., 1]
     r2 = x**2 + y**2
     c2 = (r2 - arm.l1**2 - arm.l2**2) / (2 * arm.l1 * arm.l2)
+    c2 = jnp.clip(c2, -1.0, 1.0) if clip else c2
     t2 = elbow * jnp.arccos(c2)
     t1 = jnp.arctan2(x, -y) - jnp.arctan2(arm.l2 * jnp.sin(t2), arm.l1 + arm.l2 * jnp.cos(t2))
     return jnp.stack([t1, t2], axis=-1)

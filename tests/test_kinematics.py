@@ -55,6 +55,19 @@ def test_inverse_kinematics_round_trip_both_branches(elbow):
     np.testing.assert_allclose(wrapped, 0.0, atol=1e-7)
 
 
+def test_inverse_kinematics_past_the_reach_is_nan_unless_clipped():
+    """A position 1e-12 m beyond full stretch (round-off of a path on the boundary): NaN, or
+    with ``clip`` the stretched arm pointing at it (theta2 = 0, theta1 its bearing)."""
+    reach = float(ARM.l1 + ARM.l2)
+    p = np.array([np.sin(0.4), -np.cos(0.4)]) * (reach + 1e-12)
+    assert np.all(np.isnan(np.asarray(lj.inverse_kinematics(ARM, p))))
+    q = np.asarray(lj.inverse_kinematics(ARM, p, clip=True))
+    np.testing.assert_allclose(q, [0.4, 0.0], atol=1e-12)
+    inside = lj.forward_kinematics(ARM, np.array([0.3, 1.1]))
+    np.testing.assert_array_equal(lj.inverse_kinematics(ARM, inside, clip=True),
+                                  lj.inverse_kinematics(ARM, inside))
+
+
 def test_kinematics_gradient_in_link_length_matches_differences():
     """jax.grad of the end-effector position with respect to l2 equals central differences
     (and is the unit vector along link 2, which is what l2 scales)."""
