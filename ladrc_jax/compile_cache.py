@@ -110,14 +110,22 @@ def cli_compilation_cache(environ=None) -> Path | None:
     return path
 
 
+def _users_jax_dir(environ) -> str | None:
+    """The directory given to JAX itself (``JAX_COMPILATION_CACHE_DIR``) when the command
+    line uses it: ``LADRC_JAX_CACHE`` unset. Used as it is, never pruned."""
+    if environ.get(CACHE_ENV, "").strip():
+        return None
+    return environ.get("JAX_COMPILATION_CACHE_DIR") or None
+
+
 def _cli_cache_dir(environ) -> Path | None:
     setting = environ.get(CACHE_ENV, "").strip()
     if setting == "0":
         return None
     if setting:
         return enable_compilation_cache(setting)
-    if environ.get("JAX_COMPILATION_CACHE_DIR"):
-        return enable_compilation_cache(environ["JAX_COMPILATION_CACHE_DIR"])
+    if _users_jax_dir(environ):
+        return enable_compilation_cache(_users_jax_dir(environ))
     try:
         return enable_compilation_cache(default_cache_dir(environ))
     except OSError:  # an unwritable home: run without the cache
@@ -139,9 +147,7 @@ def cli_cache_limit(environ=None) -> float:
     if not mb > 0:
         raise InputError(f"{MAX_SIZE_ENV}={text!r} is not allowed; expected megabytes in"
                          " (0, inf], e.g. 2048 (inf: no limit)")
-    if not environ.get(CACHE_ENV, "").strip() and environ.get("JAX_COMPILATION_CACHE_DIR"):
-        return math.inf  # a directory you gave JAX itself is left as it is
-    return mb * 1e6
+    return math.inf if _users_jax_dir(environ) else mb * 1e6
 
 
 def cli_prune(path, max_bytes: float, now: float | None = None) -> dict | None:
