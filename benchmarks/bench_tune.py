@@ -6,6 +6,7 @@ and the final objective against another checkout's, ratios in one run.
     python benchmarks/bench_tune.py --root ../other       # + the same runs of another tree
     python benchmarks/bench_tune.py --compare             # + seeds 1, 2 and tuned PID
     python benchmarks/bench_tune.py --iterations 20 --starts 8   # a short check
+    python benchmarks/bench_tune.py --starts 0 --resident 3      # + 3 calls in one process
 
 The batched run (the default command with ``--starts N``, its search baseline included) goes
 twice on the devices ``tune`` picks (one per core that divides N) and twice with
@@ -16,7 +17,11 @@ Each run is a fresh `ladrc-jax tune` process (compilation included, as a user se
 float32, with its report.json read back. "first it" is the time from the process start to
 the first progress line of iteration 1 (stderr is not a terminal, so the progress display
 prints it), "cold" with ``LADRC_JAX_CACHE`` pointed at an empty directory, "warm" with the
-same directory again. The default run is the warm one. Columns: wall time, time to the first
+same directory again. The default run is the warm one. "one process, call k" are the
+default command run ``--resident K`` times (default 2) in one Python process
+(``ladrc_jax.cli.main`` called once per output directory, warm cache), the first call timed
+from the process start, every later one from its call: what a notebook or a script that
+runs the command line's entry point again sees. Columns: wall time, time to the first
 iteration, fit time, iterations/s, objective and held-out drops, random search's best at the
 same rollout budget, rollouts, and how many the tuner needed to match the baseline.
 """
@@ -34,6 +39,7 @@ import time
 from pathlib import Path
 
 _FIRST = re.compile(r"iterating 1/\d+")
+_CALL = "bench_tune: next call"  # the resident worker's line on stderr before each call
 
 
 def run_tune(
@@ -61,6 +67,50 @@ def run_tune(
     return json.loads((out / "report.json").read_text()), wall, first
 
 
+def run_resident(outs: list[Path], *extra: str, cache: Path,
+                 root: Path | None = None) -> list[tuple[dict, float, float]]:
+    """(report, wall s, s to the first iteration) of each `ladrc-jax tune` call made in one
+    process (``ladrc_jax.cli.main`` once per directory of ``outs``): the first call's times
+    from the process start, each later one's from the start of its call."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--resident-worker",
+           *map(str, outs), "--", *extra]
+    env = {**os.environ, "JAX_ENABLE_X64": "0", "LADRC_JAX_CACHE": str(cache)}
+    env.pop("LADRC_JAX_QUICK", None)
+    if root is not None:
+        env["PYTHONPATH"] = str(Path(root).resolve())
+    starts, firsts = [time.perf_counter()], []
+    with subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, cwd=root
+    ) as p:
+        for line in p.stderr:
+            if line.startswith(_CALL):
+                if firsts:  # the first call is timed from the process start
+                    starts.append(time.perf_counter())
+                firsts.append(float("nan"))
+            elif firsts and firsts[-1] != firsts[-1] and _FIRST.search(line):
+                firsts[-1] = time.perf_counter() - starts[-1]
+        rc = p.wait()
+    ends = starts[1:] + [time.perf_counter()]
+    if rc != 0 or len(firsts) != len(outs):
+        raise SystemExit(f"{' '.join(cmd)} exited {rc}")
+    return [(json.loads((out / "report.json").read_text()), end - start, first)
+            for out, start, end, first in zip(outs, starts, ends, firsts, strict=True)]
+
+
+def resident_worker(argv: list[str]) -> int:
+    """``--resident-worker DIR... -- ARGS``: ``ladrc-jax tune --out DIR ARGS`` for each DIR
+    in this one process, a line ``_CALL`` on stderr before each call."""
+    sep = argv.index("--")
+    from ladrc_jax.cli import main as cli_main
+
+    for out in argv[:sep]:
+        print(_CALL, file=sys.stderr, flush=True)
+        rc = cli_main(["tune", "--out", out, *argv[sep + 1:]])
+        if rc:
+            return rc
+    return 0
+
+
 def _row(label: str, r: dict, wall: float, first: float) -> str:
     b = r["baseline"] or {}
     match = r["rollouts_to_match_baseline"]
@@ -74,6 +124,9 @@ def _row(label: str, r: dict, wall: float, first: float) -> str:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["--resident-worker"]:
+        return resident_worker(argv[1:])
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=None,
                     help="iterations of every run (default: each tree's own default)")
@@ -85,6 +138,8 @@ def main(argv=None) -> int:
         help="another checkout: its default run too, for the objective ratio",
     )
     ap.add_argument("--compare", action="store_true", help="also seeds 1 and 2, tuned PID")
+    ap.add_argument("--resident", type=int, default=2, metavar="K",
+                    help="calls of the default command in one process (0: skip; default 2)")
     args = ap.parse_args(argv)
     print(f"cpu cores: {os.cpu_count()}, JAX float32, iterations:"
           f" {args.iterations or 'each tree default'}")
@@ -112,6 +167,11 @@ def main(argv=None) -> int:
             one("other: warm (default)", cache="other", root=args.root)
         one("cold")
         one("warm (default)")
+        if args.resident:
+            outs = [tmp / f"resident{k}" for k in range(args.resident)]
+            for k, (r, wall, first) in enumerate(run_resident(outs, *it, cache=tmp / "cache")):
+                res[f"one process, call {k + 1}"] = (r, wall, first)
+                print(_row(f"one process, call {k + 1}", r, wall, first), flush=True)
         if args.starts:
             n = str(args.starts)
             one(f"--starts {n}", "--starts", n)
@@ -131,6 +191,16 @@ def main(argv=None) -> int:
         f"\ntime to the first iteration: cold {c[2]:.1f} s, warm"
         f" {res['warm (default)'][2]:.1f} s; default tune {w:.1f} s wall"
     )
+    if args.resident > 1:
+        later = [res[f"one process, call {k}"] for k in range(2, args.resident + 1)]
+        same = all(r["final"] == res["warm (default)"][0]["final"] for r, _, _ in later)
+        print(
+            "in one process: the first call's first iteration"
+            f" {res['one process, call 1'][2]:.2f} s from the process start, later calls'"
+            f" {', '.join(f'{f:.2f}' for _, _, f in later)} s from their call (wall"
+            f" {', '.join(f'{w:.1f}' for _, w, _ in later)} s); final gains and objective"
+            f" {'the same as' if same else 'NOT the same as'} the warm default run's"
+        )
     if args.starts:
         r1, w1, _ = res["warm (default)"]
         for label in (f"--starts {args.starts}, again", "  again"):
