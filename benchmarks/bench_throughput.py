@@ -1,6 +1,6 @@
 """Throughput and gradient cost of vmapped rollouts against the machine's measured peak.
 
-    python benchmarks/bench_throughput.py                      # about 100 s on 2 cores
+    python benchmarks/bench_throughput.py                      # about 110 s on 2 cores
     python benchmarks/bench_throughput.py --out /tmp/tp.json   # also write the figures
     python benchmarks/bench_throughput.py --devices 2          # and 2 host devices (+20 s)
     python benchmarks/bench_throughput.py --variants all       # every gradient variant
@@ -21,7 +21,15 @@ In one run, on one JAX CPU device:
    step's squared error with ``jnp.sum`` instead of ``ladrc_jax.sums.unrolled_sum`` (a
    reduction, which XLA:CPU gives to YNNPACK at that size: the loop is then not one
    function), the baseline of the additions, and printed side by side.
-3. **Gradients** at N = 256 (1001 steps; the 6 LADRC gains wc, wo, b0 of both joints): time
+3. **Elementwise reference**: a compiled loop of plain float32 multiply-adds over 1024 lanes
+   (4 chains, 8 rounds per step; independent chains, then each reading the one before),
+   its GFLOP per CPU second against the per-core peak: what one thread reaches on fused
+   elementwise code, the ceiling the rollouts' rate is read against.
+4. **Kernels**: each fusion's share of the rollout step's kernel time (N = 1024, 201 steps),
+   from a ``jax.profiler`` trace of the loop run kernel by kernel (XLA:CPU's small-loop
+   threshold at 0 in that process, so each kernel shows; dispatching adds to the small
+   ones), with each fusion's arithmetic operations, divides and concatenates from the HLO.
+5. **Gradients** at N = 256 (1001 steps; the 6 LADRC gains wc, wo, b0 of both joints): time
    of each gradient variant over the time of the vmapped forward pass, by wall clock and by
    CPU time (CPU time is the steadier figure on a shared machine), and each gradient's
    largest difference from the first reverse-mode one. By default the library's paths:
@@ -189,6 +197,59 @@ def sec_peak(size: int = 2048) -> dict:
         f" {out['gflops_per_cpu_second']:.0f} GFLOP per CPU second (one core)",
         flush=True,
     )
+    return out
+
+
+def elementwise_step(chains: int, rounds: int, coupled: bool):
+    """One step of the elementwise reference loop: ``rounds`` multiply-adds on each of
+    ``chains`` arrays (2 flops per element each), independent chains or, ``coupled``, each
+    round's chain reading the one before it (a serial dependency, as in an integrator)."""
+
+    def step(c, _):
+        c = list(c)
+        for _ in range(rounds):
+            for i in range(chains):
+                src = c[i - 1] if coupled else c[i]
+                c[i] = src * 0.999 + 0.001
+        return tuple(c), None
+
+    return step
+
+
+def sec_elementwise(peak: dict, n_lanes: int = 1024, n_steps: int = 50001,
+                    chains: int = 4, rounds: int = 8) -> dict:
+    """GFLOP/s of a compiled loop of plain multiply-adds over ``n_lanes`` float32 lanes: what
+    one thread reaches on elementwise code that XLA fuses into one kernel per step, against
+    which the rollout's rate is read."""
+    import jax
+    import jax.numpy as jnp
+
+    out = {"n_lanes": n_lanes, "n_steps": n_steps, "chains": chains, "rounds": rounds}
+    for coupled in (False, True):
+        step = elementwise_step(chains, rounds, coupled)
+        fn = jax.jit(lambda *c, step=step: sum(jax.lax.scan(step, c, None, length=n_steps)[0]))
+        c = tuple(jnp.full(n_lanes, 1.0 + i, jnp.float32) for i in range(chains))
+        compiled = fn.lower(*c).compile()
+        wall, cpu = timed(compiled, *c, repeat=5)
+        # as for the rollouts: XLA's count of the compiled step (2 per multiply-add and lane
+        # for independent chains; more when its fusions compute a value more than once)
+        one = jax.jit(lambda *c, step=step: step(c, None)[0]).lower(*c).compile()
+        flops = cost(one)["flops"] * n_steps
+        key = "coupled" if coupled else "independent"
+        out[key] = {"wall_s": wall, "cpu_s": cpu, "gflops_cpu": flops / cpu / 1e9,
+                    "flops_per_lane_step": flops / n_steps / n_lanes,
+                    "fraction_of_core_peak_cpu": flops / cpu / 1e9
+                    / peak["gflops_per_cpu_second"],
+                    "fusions": loop_body_counts(compiled.as_text())["fusions"]}
+        print(
+            f"elementwise reference, {key} multiply-adds, N={n_lanes}: {wall * 1e3:.1f} ms"
+            f" ({cpu * 1e3:.1f} ms CPU), {out[key]['gflops_cpu']:.1f} GFLOP per CPU second ="
+            f" {100 * out[key]['fraction_of_core_peak_cpu']:.1f} % of one core's matmul rate;"
+            f" {out[key]['flops_per_lane_step']:.0f} flops per lane-step"
+            f" ({2 * rounds * chains} multiply-add flops), loop body {out[key]['fusions']}"
+            " fusions",
+            flush=True,
+        )
     return out
 
 
@@ -505,6 +566,8 @@ def worker(args) -> dict:
         res = sec_gradients(args.grad_lanes, args.grad_steps, args.patch, args.variants == "all")
         print_gradients(res, f" ({args.patch})" if args.patch else "")
         return res
+    if args.worker == "kernels":
+        return sec_kernels()
     if args.worker == "devices":
         return sec_devices(args.steps)
     if args.worker == "reduction":  # the large batches, the loss's sum a jnp.sum (before)
@@ -515,7 +578,59 @@ def worker(args) -> dict:
         sizes = [n for n in args.sizes if n >= LARGE]
         return {"peak": peak, "rollouts": sec_rollouts(sizes, args.steps, peak, halves=False)}
     peak = sec_peak()
-    return {"peak": peak, "rollouts": sec_rollouts(args.sizes, args.steps, peak)}
+    return {"peak": peak, "rollouts": sec_rollouts(args.sizes, args.steps, peak),
+            "elementwise": sec_elementwise(peak)}
+
+
+ARITHMETIC = ("add", "subtract", "multiply", "divide", "negate", "abs", "maximum", "minimum",
+              "tanh", "exponential", "log", "sqrt", "rsqrt", "power", "sine", "cosine")
+
+
+def fusion_ops(hlo: str, name: str) -> dict:
+    """Arithmetic operations, ``divide`` and ``concatenate`` in the fused computation that
+    the fusion ``name`` of a compiled HLO module's text calls."""
+    m = re.search(rf"%{re.escape(name)} = [^\n]*calls=%?([\w.\-]+)", hlo)
+    body = re.search(r"^%?" + re.escape(m.group(1)) + r" .*?\n}\n", hlo, re.S | re.M) if m else None
+    ops = re.findall(r"= \S+ ([\w-]+)\(", body.group(0)) if body else []
+    return {"arithmetic": sum(op in ARITHMETIC for op in ops), "divide": ops.count("divide"),
+            "concatenate": ops.count("concatenate")}
+
+
+def sec_kernels(n_lanes: int = 1024, n_steps: int = 201) -> dict:
+    """Each loop kernel's share of the rollout step's kernel time: the loop run kernel by
+    kernel (this process's ``XLA_FLAGS`` keep XLA:CPU from compiling it into one function)
+    under ``jax.profiler``, the time of each fusion summed over the steps from the trace."""
+    import glob
+    import gzip
+    import tempfile
+
+    import jax
+
+    arm, _, scen, ref = setting(n_steps)
+    g = gains_batch(n_lanes)
+    compiled = jax.jit(jax.vmap(vmapped_loss(arm, scen), (0, None))).lower(g, ref).compile()
+    hlo = compiled.as_text()
+    jax.block_until_ready(compiled(g, ref))
+    with tempfile.TemporaryDirectory() as tmp:
+        jax.profiler.start_trace(tmp, create_perfetto_trace=True)
+        jax.block_until_ready(compiled(g, ref))
+        jax.profiler.stop_trace()
+        (path,) = glob.glob(f"{tmp}/**/*.trace.json.gz", recursive=True)
+        events = json.load(gzip.open(path))["traceEvents"]
+    fusions = set(re.findall(r"%([\w.\-]+) = \S+ fusion\(", hlo))
+    per = {}
+    for e in events:
+        if e.get("ph") == "X" and e.get("name") in fusions:
+            per[e["name"]] = per.get(e["name"], 0.0) + e.get("dur", 0) * 1e-6
+    total = sum(per.values())
+    rows = [{"fusion": k, "share": v / total, "us_per_step": v / n_steps * 1e6,
+             **fusion_ops(hlo, k)} for k, v in sorted(per.items(), key=lambda kv: -kv[1])]
+    print(f"kernels of the rollout step, N={n_lanes}, share of the kernel time (dispatched one"
+          " by one and profiled, which slows each kernel: shares only)")
+    for r in rows[:10]:
+        print(f"  {r['fusion']:32} {100 * r['share']:5.1f} %  {r['arithmetic']:4d} arithmetic"
+              f" ops ({r['divide']} divide, {r['concatenate']} concatenate)", flush=True)
+    return {"n_lanes": n_lanes, "n_steps": n_steps, "kernel_s": total, "fusions": rows}
 
 
 def sec_devices(n_steps: int) -> dict:
@@ -588,6 +703,11 @@ def summarise(results: dict) -> None:
         f"peak: {peak.get('gflops_wall', np.nan):.0f} GFLOP/s wall,"
         f" {peak.get('gflops_per_cpu_second', np.nan):.0f} per CPU second"
     )
+    for key, r in results.get("elementwise", {}).items():
+        if isinstance(r, dict):
+            print(f"elementwise reference ({key} multiply-adds, {r['fusions']} loop"
+                  f" fusions): {r['gflops_cpu']:.1f} GFLOP per CPU second ="
+                  f" {100 * r['fraction_of_core_peak_cpu']:.1f} % of one core")
     grads = results.get("gradients", {})
     base = grads.get("library", {}).get("forward_pass", {}).get("cpu_s")
     ref = grads.get("library", {}).get("reverse_remat_step", {}).get("gradient")
@@ -616,6 +736,19 @@ def summarise(results: dict) -> None:
                 f" {r['ratio_wall']:9.2f} {str(r['fusions_per_loop']):>14}"
                 f" {r.get('max_rel_diff_to_reverse_remat_step', 0.0):9.1e}"
             )
+
+
+def kernel_by_kernel() -> str:
+    """``XLA_FLAGS`` with XLA:CPU's small-loop threshold at 0: a while loop's kernels are
+    dispatched one by one (and show in a profile) instead of running as one function."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    option = "xla_cpu_small_while_loop_byte_threshold"
+    if option in flags:
+        return re.sub(rf"{option}=\d+", f"{option}=0", flags)
+    extra = re.search(r"--xla_backend_extra_options=(\S*)", flags)
+    if extra:
+        return flags.replace(extra.group(0), f"{extra.group(0)},{option}=0")
+    return f"{flags} --xla_backend_extra_options={option}=0".strip()
 
 
 def spawn(args, worker_name: str, extra: list[str] = (), env_extra: dict | None = None):
@@ -707,6 +840,7 @@ def main(argv=None) -> int:
             results["gradients"][patch] = spawn(args, "gradients", ["--patch", patch])
     if max(args.sizes) >= LARGE:
         results["rollouts_reduction"] = spawn(args, "reduction")
+    results["kernels"] = spawn(args, "kernels", env_extra={"XLA_FLAGS": kernel_by_kernel()})
     if args.devices == 2:
         flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
         results["devices_2"] = spawn(args, "devices", env_extra={"XLA_FLAGS": flags.strip()})
