@@ -219,8 +219,8 @@ def elementwise_step(chains: int, rounds: int, coupled: bool):
 def sec_elementwise(peak: dict, n_lanes: int = 1024, n_steps: int = 50001,
                     chains: int = 4, rounds: int = 8) -> dict:
     """GFLOP/s of a compiled loop of plain multiply-adds over ``n_lanes`` float32 lanes: what
-    one thread reaches on elementwise code that XLA fuses into one kernel per step, against
-    which the rollout's rate is read."""
+    one thread reaches on elementwise code that XLA fuses into a few kernels per step (their
+    number is reported), against which the rollout's rate is read."""
     import jax
     import jax.numpy as jnp
 
