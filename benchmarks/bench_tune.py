@@ -42,16 +42,23 @@ _FIRST = re.compile(r"iterating 1/\d+")
 _CALL = "bench_tune: next call"  # the resident worker's line on stderr before each call
 
 
+def _env(cache: Path, root: Path | None) -> dict:
+    """The environment of a benchmarked `tune` process: float32, ``cache`` as the command's
+    cache directory, the default settings (no LADRC_JAX_QUICK), the package from ``root``."""
+    env = {**os.environ, "JAX_ENABLE_X64": "0", "LADRC_JAX_CACHE": str(cache)}
+    env.pop("LADRC_JAX_QUICK", None)
+    if root is not None:
+        env["PYTHONPATH"] = str(Path(root).resolve())
+    return env
+
+
 def run_tune(
     out: Path, *extra: str, cache: Path, root: Path | None = None
 ) -> tuple[dict, float, float]:
     """(report, wall s, s to the first iteration) of one `ladrc-jax tune` process; with
     ``root``, the package is imported from that checkout."""
     cmd = [sys.executable, "-m", "ladrc_jax.cli", "tune", "--out", str(out), *extra]
-    env = {**os.environ, "JAX_ENABLE_X64": "0", "LADRC_JAX_CACHE": str(cache)}
-    env.pop("LADRC_JAX_QUICK", None)
-    if root is not None:
-        env["PYTHONPATH"] = str(Path(root).resolve())
+    env = _env(cache, root)
     t0 = time.perf_counter()
     first = float("nan")
     with subprocess.Popen(
@@ -74,10 +81,7 @@ def run_resident(outs: list[Path], *extra: str, cache: Path,
     from the process start, each later one's from the start of its call."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--resident-worker",
            *map(str, outs), "--", *extra]
-    env = {**os.environ, "JAX_ENABLE_X64": "0", "LADRC_JAX_CACHE": str(cache)}
-    env.pop("LADRC_JAX_QUICK", None)
-    if root is not None:
-        env["PYTHONPATH"] = str(Path(root).resolve())
+    env = _env(cache, root)
     starts, firsts = [time.perf_counter()], []
     with subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, cwd=root
