@@ -15,7 +15,10 @@ The digest covers the value of ``inputs`` (which must determine what ``fn`` comp
 objective, the parameterisation, the optimiser's settings), the arguments' tree, shapes and
 dtypes, the backend, and what ``ladrc_jax.value_cache`` digests (package sources, JAX
 version, default float dtype). Inputs holding an object without a value (a function, a
-user's optax transformation) give no digest, and ``cached_jit`` is ``jax.jit(fn)``.
+user's optax transformation) give no digest, and ``cached_jit`` is ``jax.jit(fn)``. With
+``takes_arguments``, the ``ladrc_jax.program_args.Argument`` s in ``inputs`` count by
+position, shape and dtype only: ``fn`` takes their values as its first argument, so one
+stored program serves every value (``tuning.cache.memoised_program`` builds such calls).
 
 Policy: the files live in the value cache's directory (``ladrc_jax.value_cache``; on with
 the command line's compilation cache, off with ``LADRC_JAX_CACHE=0``). A file that cannot
@@ -47,7 +50,8 @@ LEAF = jax.tree_util.tree_structure(0)  # the output tree of a function returnin
 SHARD_AXIS = "rows"  # the mesh axis of a sharded call
 
 
-def cached_jit(tag: str, inputs, fn: Callable, out_tree, shards: int = 1) -> Callable:
+def cached_jit(tag: str, inputs, fn: Callable, out_tree, shards: int = 1,
+               takes_arguments: bool = False) -> Callable:
     """``jax.jit(fn)``, its program read from or written to disk (module docstring).
 
     Parameters
@@ -59,23 +63,32 @@ def cached_jit(tag: str, inputs, fn: Callable, out_tree, shards: int = 1) -> Cal
         program returns flat leaves; this rebuilds its output without tracing ``fn``);
         ``LEAF`` for a function returning one array.
     shards : devices to split the leading axis over (module docstring); 1: one device.
+    takes_arguments : ``fn``'s first argument is the tuple of the values of the
+        ``ladrc_jax.program_args.Argument`` s in ``inputs`` (in the order ``digest`` meets
+        them), which the file key then counts by position, not by value; with ``shards``,
+        every device gets all of it (the other arguments are split).
     """
     if isinstance(out_tree, jax.tree_util.PyTreeDef):
         out_tree = (lambda tree: lambda args: tree)(out_tree)
     mesh = _mesh(shards)
-    jitted = jax.jit(fn) if mesh is None else _jit_over(mesh, fn)
+    jitted: dict = {}  # number of positional arguments -> jax.jit of fn
     programs: dict = {}
 
     def call(*args):
         leaves, tree = jax.tree_util.tree_flatten(args)
-        _check_divides(leaves, shards)
-        sig = (str(tree), tuple((_shard_shape(x, shards), str(jax.numpy.result_type(x)))
-                                for x in leaves))
+        whole = len(jax.tree_util.tree_leaves(args[0])) if takes_arguments else 0
+        _check_divides(leaves[whole:], shards)
+        sig = (str(tree), tuple((_shard_shape(x, shards if i >= whole else 1),
+                                 str(jax.numpy.result_type(x))) for i, x in enumerate(leaves)))
         if sig not in programs:
-            programs[sig] = _program(tag, inputs, fn, out_tree, args, sig, mesh)
+            programs[sig] = _program(tag, inputs, fn, out_tree, args, sig, mesh,
+                                     takes_arguments, whole)
         program = programs[sig]
         if program is None:
-            return jitted(*args)
+            if len(args) not in jitted:
+                jitted[len(args)] = (jax.jit(fn) if mesh is None else _jit_over(
+                    mesh, fn, len(args), 1 if takes_arguments else 0))
+            return jitted[len(args)](*args)
         return jax.tree_util.tree_unflatten(out_tree(args), program(*leaves))
 
     return call
@@ -91,13 +104,17 @@ def _mesh(shards: int):
     return jax.sharding.Mesh(jax.local_devices()[:shards], (SHARD_AXIS,))
 
 
-def _jit_over(mesh, fn):
-    """``jax.jit`` of ``fn`` run on every device of ``mesh`` on its block of every leading
-    axis; arguments and results are placed that way (one placement for every call)."""
-    rows = jax.sharding.PartitionSpec(SHARD_AXIS)
+def _jit_over(mesh, fn, n_args: int, whole: int = 0):
+    """``jax.jit`` of ``fn`` (``n_args`` positional arguments) run on every device of
+    ``mesh`` on its block of every leading axis, but for the first ``whole`` arguments,
+    which every device gets entire; arguments and results are placed that way (one
+    placement for every call)."""
+    rows, every = jax.sharding.PartitionSpec(SHARD_AXIS), jax.sharding.PartitionSpec()
+    specs = tuple(every if i < whole else rows for i in range(n_args))
     split = jax.sharding.NamedSharding(mesh, rows)
-    body = jax.shard_map(fn, mesh=mesh, in_specs=rows, out_specs=rows, check_vma=False)
-    return jax.jit(body, in_shardings=split, out_shardings=split)
+    placed = tuple(jax.sharding.NamedSharding(mesh, s) for s in specs)
+    body = jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=rows, check_vma=False)
+    return jax.jit(body, in_shardings=placed, out_shardings=split)
 
 
 def _check_divides(leaves, shards: int) -> None:
@@ -113,19 +130,21 @@ def _shard_shape(x, shards: int) -> tuple:
     return shape if shards == 1 else (shape[0] // shards,) + shape[1:]
 
 
-def _program(tag, inputs, fn, out_tree, args, sig, mesh=None):
+def _program(tag, inputs, fn, out_tree, args, sig, mesh=None, takes_arguments=False,
+             whole: int = 0):
     """The jitted call of the stored or newly exported program (on every device of
-    ``mesh``, when given, on its shard of the arguments); None when not cacheable."""
+    ``mesh``, when given, on its shard of the arguments but the first ``whole`` leaves);
+    None when not cacheable."""
     directory = value_cache_dir()
     key = None if directory is None else file_key(
-        tag, (inputs, sig, jax.default_backend()))
+        tag, (inputs, sig, jax.default_backend()), [] if takes_arguments else None)
     if key is None:
         return None
     path = directory / f"{tag.replace(' ', '-')}-{key}{SUFFIX}"
     exported = _read(path)
     if exported is None:
         try:
-            exported = _export(fn, out_tree, args, 1 if mesh is None else mesh.size)
+            exported = _export(fn, out_tree, args, 1 if mesh is None else mesh.size, whole)
             data = exported.serialize()
         except (ValueError, NotImplementedError):  # a program jax.export cannot store (host
             return None  # callbacks, custom calls without a stable ABI): plain jax.jit
@@ -134,7 +153,7 @@ def _program(tag, inputs, fn, out_tree, args, sig, mesh=None):
         except OSError:  # a full or read-only disk: the program is still good
             pass
     if mesh is not None:
-        return _jit_over(mesh, exported.call)
+        return _jit_over(mesh, exported.call, len(sig[1]), whole)
     # one placement for every call: arguments fresh from numpy (uncommitted) and outputs of
     # the last call (committed to the device) would otherwise be two programs to compile
     device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
@@ -150,7 +169,7 @@ def _read(path):
         return None
 
 
-def _export(fn, out_tree, args, shards: int = 1):
+def _export(fn, out_tree, args, shards: int = 1, whole: int = 0):
     leaves, tree = jax.tree_util.tree_flatten(args)
     want = out_tree(args)
 
@@ -161,6 +180,6 @@ def _export(fn, out_tree, args, shards: int = 1):
             raise TypeError(f"cached_jit: fn returned {structure}, out_tree said {want}")
         return got
 
-    specs = [jax.ShapeDtypeStruct(_shard_shape(x, shards), jax.numpy.result_type(x))
-             for x in leaves]
+    specs = [jax.ShapeDtypeStruct(_shard_shape(x, shards if i >= whole else 1),
+                                  jax.numpy.result_type(x)) for i, x in enumerate(leaves)]
     return jax.export.export(jax.jit(flat))(*specs)

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ladrc_jax.io import atomic_write
+from ladrc_jax.program_args import Argument
 
 __all__ = ["feed_value", "digest", "value_key", "file_key", "enable_value_cache",
            "disable_value_cache", "value_cache_dir", "cached", "source_digest"]
@@ -71,11 +72,22 @@ def source_digest() -> str:
     return _STATE["source"]
 
 
-def feed_value(h, x, alive: list) -> None:
+def feed_value(h, x, alive: list, args: list | None = None) -> None:
     """Feed the value of ``x`` to the hash ``h``; objects without a value (functions) count
-    by identity and are appended to ``alive`` (keep them alive while the digest is used)."""
+    by identity and are appended to ``alive`` (keep them alive while the digest is used).
+    With a list ``args``, each ``ladrc_jax.program_args.Argument`` counts by its position
+    among the distinct ones met (appended to ``args``), shape and dtype, not by its value."""
     if x is None or isinstance(x, (bool, int, float, str, bytes, complex)):
         h.update(f"{type(x).__name__}:{x!r};".encode())
+    elif isinstance(x, Argument):
+        if args is None:
+            feed_value(h, x.value, alive)
+        else:
+            i = next((i for i, a in enumerate(args) if a is x), None)
+            if i is None:
+                i = len(args)
+                args.append(x)
+            h.update(f"argument{i}{x.value.shape};".encode())
     elif isinstance(x, (np.ndarray, np.generic, jax.Array)):
         if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
             x = jax.random.key_data(x)  # typed PRNG keys have no numpy form
@@ -86,18 +98,18 @@ def feed_value(h, x, alive: list) -> None:
         h.update(f"{type(x).__qualname__}(".encode())
         for f in dataclasses.fields(x):
             h.update(f"{f.name}=".encode())
-            feed_value(h, getattr(x, f.name), alive)
+            feed_value(h, getattr(x, f.name), alive, args)
         h.update(b")")
     elif isinstance(x, (tuple, list)):
         h.update(f"{type(x).__qualname__}[".encode())
         for v in x:
-            feed_value(h, v, alive)
+            feed_value(h, v, alive, args)
         h.update(b"]")
     elif isinstance(x, dict):
         h.update(b"{")
         for k in sorted(x, key=repr):
-            feed_value(h, k, alive)
-            feed_value(h, x[k], alive)
+            feed_value(h, k, alive, args)
+            feed_value(h, x[k], alive, args)
         h.update(b"}")
     elif isinstance(x, jax.sharding.Sharding):  # hashable values with a descriptive repr
         h.update(f"{type(x).__qualname__}:{x!r};".encode())
@@ -106,11 +118,12 @@ def feed_value(h, x, alive: list) -> None:
         h.update(f"{type(x).__qualname__}@{id(x)};".encode())
 
 
-def digest(x) -> tuple[str, list]:
+def digest(x, args: list | None = None) -> tuple[str, list]:
     """(SHA-1 hex digest of the value of ``x``, the objects without a value that it counted
-    by identity: keep them alive while the digest is in use)."""
+    by identity: keep them alive while the digest is in use). ``args``: count each
+    ``Argument`` by position instead of value, appending the distinct ones (``feed_value``)."""
     h, alive = hashlib.sha1(), []
-    feed_value(h, x, alive)
+    feed_value(h, x, alive, args)
     return h.hexdigest(), alive
 
 
@@ -119,11 +132,12 @@ def value_key(x) -> str:
     return digest(x)[0]
 
 
-def file_key(tag: str, inputs) -> str | None:
+def file_key(tag: str, inputs, args: list | None = None) -> str | None:
     """The file key of ``inputs``, or None when they hold an object without a value (a
-    function): its identity differs between processes, so no file could be found again."""
+    function): its identity differs between processes, so no file could be found again.
+    ``args``: as in ``digest`` (the key of a program taking the ``Argument`` s)."""
     key, alive = digest((tag, inputs, source_digest(), jax.__version__,
-                         str(jnp.result_type(float))))
+                         str(jnp.result_type(float))), args)
     return None if alive else key
 
 

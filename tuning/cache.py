@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladrc_jax.program_args import bound
 from ladrc_jax.program_cache import cached_jit
 from ladrc_jax.value_cache import digest, value_key
 
@@ -30,7 +31,10 @@ _ENTRIES: dict = {}
 def memoised(tag: str, inputs: Any, build: Callable[[], Any]):
     """``build()``, computed once per ``(tag, value of inputs)`` (at most ``MAX_ENTRIES``
     kept; the table is emptied when full)."""
-    key, alive = digest((tag, inputs))
+    return _memo(*digest((tag, inputs)), build)
+
+
+def _memo(key: str, alive: list, build: Callable[[], Any]):
     if key not in _ENTRIES:
         if len(_ENTRIES) >= MAX_ENTRIES:
             _ENTRIES.clear()
@@ -44,9 +48,34 @@ def memoised_program(tag: str, inputs: Any, make_fn: Callable[[], Callable], out
     process, its traced program kept on disk for later processes
     (``ladrc_jax.program_cache.cached_jit``; ``inputs`` must determine what the function
     computes, ``out_tree`` is its output's tree; ``shards`` devices split the leading axis of
-    every argument)."""
+    every argument).
+
+    The ``ladrc_jax.program_args.Argument`` s in ``inputs`` are the program's arguments
+    instead (every device gets all of them): it is compiled once for every value of them,
+    and the returned call passes this ``inputs``' values."""
+    args: list = []
+    key, alive = digest((tag, inputs, shards), args)
+    if args:
+        program = _memo(key, alive, lambda: _taking_arguments(
+            tag, inputs, make_fn(), out_tree, list(args), shards))
+        values = tuple(a.get() for a in args)
+        return lambda *xs: program(values, *xs)
     return memoised(tag, (inputs, shards),
                     lambda: cached_jit(tag, inputs, make_fn(), out_tree, shards=shards))
+
+
+def _taking_arguments(tag, inputs, fn, out_tree, args, shards):
+    """``cached_jit`` of ``(values, *xs) -> fn(*xs)`` with ``args[i].get()`` reading
+    ``values[i]`` while ``fn`` is traced."""
+    def with_values(values, *xs):
+        with bound(args, values):
+            return fn(*xs)
+
+    tree = out_tree
+    if isinstance(out_tree, jax.tree_util.PyTreeDef):
+        tree = (lambda t: lambda xs: t)(out_tree)
+    return cached_jit(tag, inputs, with_values, lambda xs: tree(xs[1:]), shards=shards,
+                      takes_arguments=True)
 
 
 def row_shards(rows: int) -> int:
