@@ -1,4 +1,7 @@
-"""Loop-margin constraints: conservative surrogates, barrier, restoration, hard acceptance."""
+"""Loop-margin constraints: conservative surrogates, barrier, restoration, hard acceptance,
+and the limits as arguments of the programs (other limits, the same programs)."""
+
+import dataclasses
 
 import jax
 import numpy as np
@@ -7,6 +10,7 @@ from helpers import TUNING_SHORT_PLAN as PLAN
 
 import ladrc_jax as lj
 from ladrc_jax import margins as mg
+from tuning import cache
 from tuning.constraints import ConstraintError, Constraints, margin_limit, restore
 from tuning.fit import fit
 from tuning.objective import ObjectiveConfig, make_objective
@@ -121,3 +125,53 @@ def test_robust_mode_checks_scaled_gains(setup):
                                obj.constraint.b)
     assert np.all(robust.report(LAD).values["max_ms"] >= obj.constraint.report(
         LAD).values["max_ms"] - 1e-9)
+
+
+def _at_level(obj, pm: float):
+    return dataclasses.replace(obj, constraint=margin_limit(
+        obj, Constraints(min_phase_margin_deg=pm)))
+
+
+def test_other_limits_share_the_programs_and_keep_their_own_numbers(setup, monkeypatch):
+    """A second phase-margin limit restores, tunes and reports with the first one's
+    programs (none built), and gets what it gets with programs built for it alone."""
+    obj, param, start = setup
+    built = []
+    real = cache._taking_arguments
+    monkeypatch.setattr(cache, "_taking_arguments", lambda *a: built.append(a[0]) or real(*a))
+
+    def run(pm):
+        o = _at_level(obj, pm)
+        g = restore(param, o.constraint, start)
+        h = fit(o, g, steps=3, param=param, mode="forward", rollouts_per_grad=1.0)
+        return o.constraint.report(h.final_gains), h
+
+    rep50, _ = run(50.0)
+    n = len(built)
+    rep47, h47 = run(47.0)
+    assert len(built) == n  # every program of the second limit was the first one's
+    assert np.all(rep47.values["min_phase_margin_deg"] >= 47.0)
+    assert np.all(rep50.values["min_phase_margin_deg"] >= 50.0)
+    cache.clear()
+    jax.clear_caches()
+    alone, h_alone = run(47.0)
+    assert {"margin report", "fit step"} <= set(built[n:])  # built again once cleared
+    for a, b in ((h47.objective, h_alone.objective), (h47.theta, h_alone.theta)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(rep47.slack["min_phase_margin_deg"],
+                                  alone.slack["min_phase_margin_deg"])
+
+
+def test_a_design_s_slack_moves_with_the_limit_over_its_scale(setup):
+    """The same design against PM limits 47 and 50 deg: the same worst-case values, slacks
+    (value - limit) / 5 deg apart by 3 / 5, and Ms (limit 2.0 in both) unchanged."""
+    obj, _, start = setup
+    low, high = (margin_limit(obj, Constraints(min_phase_margin_deg=pm)).report(start)
+                 for pm in (47.0, 50.0))
+    np.testing.assert_array_equal(low.values["min_phase_margin_deg"],
+                                  high.values["min_phase_margin_deg"])
+    np.testing.assert_allclose(low.slack["min_phase_margin_deg"]
+                               - high.slack["min_phase_margin_deg"], 0.6, rtol=1e-9)
+    np.testing.assert_array_equal(low.slack["max_ms"], high.slack["max_ms"])
+    assert margin_limit(obj, Constraints(min_phase_margin_deg=47.0)).constraints == Constraints(
+        min_phase_margin_deg=47.0)

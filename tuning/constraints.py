@@ -49,6 +49,7 @@ import numpy as np
 from ladrc_jax import margins as mg
 from ladrc_jax.errors import InputError
 from ladrc_jax.params import check_range
+from ladrc_jax.program_args import Argument
 from tuning.cache import memoised_program
 from tuning.parameterization import StabilityLimit
 
@@ -137,16 +138,40 @@ class MarginReport(NamedTuple):
 class MarginLimit(StabilityLimit):
     """A ``StabilityLimit`` that also enforces ``Constraints`` (module docstring).
 
+    The constraints' limits are arguments of the programs that evaluate the limit, not
+    constants (``ladrc_jax.program_args``): tuning with other limits of the same
+    constraints reuses the compiled programs.
+
     Attributes (besides those of ``StabilityLimit``)
     ----------
-    constraints : the spec.
+    active : names of the constraints that are set (``Constraints.active``).
+    levels : ``Argument`` of the (len(active),) limits of ``active`` (``limit_levels``).
+    b_uncertainty : ``Constraints.b_uncertainty`` (already applied to ``b``).
+    barrier_weight : ``Constraints.barrier_weight`` (a constant of the programs: XLA folds
+        it with the objective's other constants, and the default tune keeps its rounding).
     b : (m, 2) true input gains of the envelope points (b_scale applied), per joint.
     kinds : controllers it applies to (LADRC and PID: the margins exist for both).
     """
 
-    constraints: Constraints = Constraints()
+    active: tuple = ()
+    levels: Any = None
+    b_uncertainty: float = 1.0
+    barrier_weight: float = 0.05
     b: Any = None
     kinds: tuple = ("ladrc", "pid")
+
+    @property
+    def constraints(self) -> Constraints:
+        """The spec these limits come from."""
+        v = self.levels.value.tolist()
+        set_ = {name: v[i] for i, name in enumerate(self.active)}
+        return Constraints(**{name: set_.get(name) for name in CONSTRAINTS},
+                           b_uncertainty=self.b_uncertainty,
+                           barrier_weight=self.barrier_weight)
+
+    def _level(self, i: int):
+        """Entry ``i`` of ``levels`` (a program argument inside its traced programs)."""
+        return self.levels.get()[i]
 
     def _margins(self, gains) -> mg.Margins:
         b = jnp.asarray(self.b, jnp.result_type(float))
@@ -158,9 +183,9 @@ class MarginLimit(StabilityLimit):
         stable = jnp.all(m.stable, axis=0)
         radius = jnp.max(m.radius, axis=0)
         values, slack = {}, {}
-        for name in self.constraints.active:
+        for i, name in enumerate(self.active):
             field, how, scale = CONSTRAINTS[name]
-            limit = float(getattr(self.constraints, name))
+            limit = self._level(i)
             x = getattr(m, field)
             if field == "gain_margin_down_db":
                 x = -x
@@ -198,7 +223,7 @@ class MarginLimit(StabilityLimit):
         inside = s > 0
         safe = jnp.where(inside, jnp.minimum(s, 1.0), 1.0)
         b = jnp.where(inside, -jnp.log(safe) + safe - 1.0, jnp.inf)
-        return self.constraints.barrier_weight * jnp.sum(b)
+        return self.barrier_weight * jnp.sum(b)
 
     def violation(self, gains):
         """Sum of relu(RESTORE_TARGET - s)^2: what ``restore`` minimises."""
@@ -243,7 +268,7 @@ def _points_margins(gains, b, dt, eso, plant) -> mg.Margins:
 def _report_fn(limit):
     """``limit.values_and_slack`` compiled once per value of ``limit``, its traced program
     kept on disk (``tuning.cache.memoised_program``)."""
-    names = {name: 0 for name in limit.constraints.active}
+    names = {name: 0 for name in limit.active}
     tree = jax.tree_util.tree_structure((names, names, 0, 0))
     return memoised_program("margin report", limit, lambda: limit.values_and_slack, tree)
 
@@ -267,7 +292,14 @@ def margin_limit(objective, constraints: Constraints, n_theta: int = 12,
     # spectral radius < 1 (PID's integral pole sits within 2e-4 of 1 and is stable)
     return MarginLimit(arms=stab.arms, dt=stab.dt, eso=stab.eso, plant=stab.plant,
                        rho_max=1.0 if rho_max is None else float(rho_max),
-                       constraints=constraints, b=b)
+                       active=constraints.active, levels=limit_levels(constraints),
+                       b_uncertainty=r, barrier_weight=constraints.barrier_weight, b=b)
+
+
+def limit_levels(constraints: Constraints) -> Argument:
+    """The ``MarginLimit.levels`` of ``constraints``: the limits of its active constraints,
+    in ``CONSTRAINTS`` order."""
+    return Argument([float(getattr(constraints, n)) for n in constraints.active])
 
 
 def describe_failure(limit: MarginLimit, gains) -> str:
@@ -289,6 +321,17 @@ def describe_failure(limit: MarginLimit, gains) -> str:
             f" reached {v:.4g} on joint {where + 1}")
 
 
+@dataclasses.dataclass(frozen=True)
+class _Violation:
+    """``limit.violation`` as a function of (gains, weights) with a value (the programs of
+    ``restore``'s fit are then stored and shared between limits, ``tuning.cache``)."""
+
+    limit: MarginLimit
+
+    def __call__(self, gains, weights):
+        return self.limit.violation(gains)
+
+
 def restore(param, limit: MarginLimit, gains, steps: int = 300, lr: float = 0.05):
     """Move ``gains`` into the feasible set of ``limit`` (margins only, no rollouts).
 
@@ -305,7 +348,7 @@ def restore(param, limit: MarginLimit, gains, steps: int = 300, lr: float = 0.05
     stab = StabilityLimit(limit.arms, limit.dt, limit.eso, limit.plant)
     if param.kind != "ladrc":
         stab = None
-    obj = CustomObjective(lambda g, w: limit.violation(g), cost=0, names=("margins",))
+    obj = CustomObjective(_Violation(limit), cost=0, names=("margins",))
     g, best, best_v = gains, gains, np.inf
     for _ in range(max(1, -(-int(steps) // _RESTORE_CHUNK))):  # stop at the first feasible
         hist = fit(obj, g, default_optimizer(lr, patience=None), _RESTORE_CHUNK, param=param,
