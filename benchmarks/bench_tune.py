@@ -7,6 +7,7 @@ and the final objective against another checkout's, ratios in one run.
     python benchmarks/bench_tune.py --compare             # + seeds 1, 2 and tuned PID
     python benchmarks/bench_tune.py --iterations 20 --starts 8   # a short check
     python benchmarks/bench_tune.py --starts 0 --resident 3      # + 3 calls in one process
+    python benchmarks/bench_tune.py --starts 0 --levels 50 40    # other phase-margin limits
 
 The batched run (the default command with ``--starts N``, its search baseline included) goes
 twice on the devices ``tune`` picks (one per core that divides N) and twice with
@@ -21,7 +22,11 @@ same directory again. The default run is the warm one. "one process, call k" are
 default command run ``--resident K`` times (default 2) in one Python process
 (``ladrc_jax.cli.main`` called once per output directory, warm cache), the first call timed
 from the process start, every later one from its call: what a notebook or a script that
-runs the command line's entry point again sees. Columns: wall time, time to the first
+runs the command line's entry point again sees. "--min-phase-margin L" rows (``--levels``,
+default 50) are the default command with another limit, each its own process after the warm
+run, whose cache holds the programs of the default limit (45 deg) only: what trying another
+limit costs (the limits are arguments of the programs, not constants; with ``--root``, the
+other tree's runs of the same limits too). Columns: wall time, time to the first
 iteration, fit time, iterations/s, objective and held-out drops, random search's best at the
 same rollout budget, rollouts, and how many the tuner needed to match the baseline.
 """
@@ -119,7 +124,7 @@ def _row(label: str, r: dict, wall: float, first: float) -> str:
     b = r["baseline"] or {}
     match = r["rollouts_to_match_baseline"]
     return (
-        f"{label:<22}{wall:>8.1f}{first:>9.1f}{r['fit_time_s']:>8.1f}"
+        f"{label:<31}{wall:>8.1f}{first:>9.1f}{r['fit_time_s']:>8.1f}"
         f"{r['iterations_per_s']:>7.2f}{r['final']['objective']:>10.5g}"
         f"{r['objective_drop']:>8.1%}{r['heldout']['drop']:>9.1%}"
         f"{b.get('best_objective', float('nan')):>10.4g}{r['rollouts']:>9.0f}"
@@ -144,11 +149,14 @@ def main(argv=None) -> int:
     ap.add_argument("--compare", action="store_true", help="also seeds 1 and 2, tuned PID")
     ap.add_argument("--resident", type=int, default=2, metavar="K",
                     help="calls of the default command in one process (0: skip; default 2)")
+    ap.add_argument("--levels", type=float, nargs="*", default=[50.0], metavar="DEG",
+                    help="other --min-phase-margin limits, each run after the warm one"
+                    " (none: skip; default 50)")
     args = ap.parse_args(argv)
     print(f"cpu cores: {os.cpu_count()}, JAX float32, iterations:"
           f" {args.iterations or 'each tree default'}")
     head = (
-        f"{'run':<22}{'wall s':>8}{'first it':>9}{'fit s':>8}{'it/s':>7}{'J final':>10}"
+        f"{'run':<31}{'wall s':>8}{'first it':>9}{'fit s':>8}{'it/s':>7}{'J final':>10}"
         f"{'drop':>8}{'heldout':>9}{'random':>10}{'rollouts':>9}{'match':>9}"
     )
     print(head)
@@ -166,11 +174,17 @@ def main(argv=None) -> int:
             print(_row(label, r, wall, first), flush=True)
             return r, wall, first
 
+        levels = [f"{v:g}" for v in args.levels]
         if args.root is not None:
             one("other: cold", cache="other", root=args.root)
             one("other: warm (default)", cache="other", root=args.root)
+            for v in levels:
+                one(f"other: --min-phase-margin {v}", "--min-phase-margin", v, cache="other",
+                    root=args.root)
         one("cold")
         one("warm (default)")
+        for v in levels:
+            one(f"--min-phase-margin {v}", "--min-phase-margin", v)
         if args.resident:
             outs = [tmp / f"resident{k}" for k in range(args.resident)]
             for k, (r, wall, first) in enumerate(run_resident(outs, *it, cache=tmp / "cache")):
@@ -195,6 +209,14 @@ def main(argv=None) -> int:
         f"\ntime to the first iteration: cold {c[2]:.1f} s, warm"
         f" {res['warm (default)'][2]:.1f} s; default tune {w:.1f} s wall"
     )
+    for v in levels:
+        r, wl, fl = res[f"--min-phase-margin {v}"]
+        line = (f"another limit, --min-phase-margin {v} after the warm run: wall {wl:.1f} s ="
+                f" {wl / w:.2f} x the warm default run's, first iteration {fl:.1f} s")
+        if args.root is not None:
+            _, wo, fo = res[f"other: --min-phase-margin {v}"]
+            line += f"; other tree {wo:.1f} s, first iteration {fo:.1f} s ({wo / wl:.2f} x)"
+        print(line)
     if args.resident > 1:
         later = [res[f"one process, call {k}"] for k in range(2, args.resident + 1)]
         same = all(r["final"] == res["warm (default)"][0]["final"] for r, _, _ in later)
