@@ -49,6 +49,9 @@ class Argument:
     def __setattr__(self, name, value):
         raise AttributeError("Argument is immutable")
 
+    def __reduce__(self):  # pickle and copy.deepcopy: a new Argument of the same value
+        return Argument, (self.value,)
+
     def get(self):
         """The bound argument inside the traced program (``bound``), else the value as an
         array of the default float dtype."""

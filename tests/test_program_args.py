@@ -2,7 +2,9 @@
 with its own value, the same numbers as a program that folds the value in, and a key that
 still tells values apart where results are kept by value."""
 
+import copy
 import os
+import pickle
 import subprocess
 import sys
 
@@ -38,6 +40,13 @@ def test_an_argument_is_its_value_outside_a_program_and_the_bound_one_inside():
     with pytest.raises(ValueError, match="1 arguments, 2 values"):
         with bound([a], [1.0, 2.0]):
             pass
+
+
+def test_an_argument_pickles_and_copies_to_an_equal_value_and_another_object():
+    a = Argument([45.0, 2.0])
+    for b in (pickle.loads(pickle.dumps(a)), copy.deepcopy(a)):
+        assert b is not a and b.value.tolist() == [45.0, 2.0] and not b.value.flags.writeable
+        assert vc.value_key(b) == vc.value_key(a)
 
 
 def test_the_value_digest_tells_values_apart_and_the_program_digest_does_not():
