@@ -1,10 +1,10 @@
 """Values that a stored program takes as arguments instead of as constants.
 
-A number that a traced function closes over (a loop constraint's limit, a barrier weight) is
-folded into the traced program as a constant, so every value of it is another program to
-trace and compile. Wrapped as ``Argument(value)`` it is passed to the program at each call
-instead, and every value shares one compiled program (``tuning.cache.memoised_program``):
-``ladrc-jax tune --min-phase-margin 50`` after a run at 45 reuses that run's programs.
+A number that a traced function closes over (a loop constraint's limit) is folded into the
+traced program as a constant, so every value of it is another program to trace and compile.
+Wrapped as ``Argument(value)`` it is passed to the program at each call instead, and every
+value shares one compiled program (``tuning.cache.memoised_program``): ``ladrc-jax tune
+--min-phase-margin 50`` after a run at 45 reuses that run's programs.
 
 Two digests (``ladrc_jax.value_cache.digest``): by value (the default: results kept on disk,
 compiled functions that fold it in) and with an argument list, where an ``Argument`` counts

@@ -87,7 +87,7 @@ def feed_value(h, x, alive: list, args: list | None = None) -> None:
             if i is None:
                 i = len(args)
                 args.append(x)
-            h.update(f"argument{i}{x.value.shape};".encode())
+            h.update(f"argument{i}{x.value.dtype}{x.value.shape};".encode())
     elif isinstance(x, (np.ndarray, np.generic, jax.Array)):
         if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
             x = jax.random.key_data(x)  # typed PRNG keys have no numpy form

@@ -163,7 +163,7 @@ class MarginLimit(StabilityLimit):
     @property
     def constraints(self) -> Constraints:
         """The spec these limits come from."""
-        v = self.levels.value.tolist()
+        v = [] if self.levels is None else self.levels.value.tolist()
         set_ = {name: v[i] for i, name in enumerate(self.active)}
         return Constraints(**{name: set_.get(name) for name in CONSTRAINTS},
                            b_uncertainty=self.b_uncertainty,
