@@ -106,3 +106,19 @@ def test_screening_on_the_extreme_gains_keeps_the_answer_of_the_whole_envelope()
     assert not np.any(refused & whole)  # it refuses no design the envelope admits
     assert refused.sum() > 0.8 * (~whole).sum() and 0 < whole.sum() < 256
     np.testing.assert_array_equal(_stable(p, limit, theta), whole)
+
+
+def test_boxes_around_other_starts_share_the_search_program():
+    """The search's value program maps theta to gains, which the box does not enter: the
+    box around another start is the same program and gives each candidate its value."""
+    from tuning.baselines import _batch_fn
+
+    obj, p = _bowl(), parameterization(LAD)
+    a, b = p.around(LAD, 1.5), p.around(LAD._replace(wc=LAD.wc * 1.2), 1.5)
+    assert not np.array_equal(a.lower, b.lower)
+    assert _batch_fn(obj, a) is _batch_fn(obj, b)
+    assert _batch_fn(obj, a) is not _batch_fn(_bowl(), a)  # another objective
+    theta = np.stack([p.from_gains(LAD), p.from_gains(LAD._replace(wc=LAD.wc * 1.1))])
+    want = [float(obj(p.to_gains(jnp.asarray(t)))) for t in theta]
+    for box in (a, b):
+        np.testing.assert_allclose(evaluate(obj, box, theta), want, rtol=1e-12)

@@ -86,7 +86,9 @@ def _batch_fn(objective, param, shards: int = 1):
         def values(theta, w):
             return jax.vmap(lambda t, wi: objective(param.to_gains(t), wi))(theta, w)
 
-    return memoised_program("search value", (objective, param), lambda: values, LEAF, shards)
+    # keyed by the map theta -> gains alone: another box (around another start) computes the same
+    return memoised_program("search value", (objective, param.mapping), lambda: values, LEAF,
+                            shards)
 
 
 _RADIUS_CHUNK = 512
@@ -114,7 +116,7 @@ def _stable(param, limit, thetas) -> np.ndarray:
 def radius_program(param, limit, shards: int = 1):
     """Compiled (m, n) theta -> (m,) largest feasibility index of ``limit`` over the joints
     (the m rows split over ``shards`` devices)."""
-    return memoised_program("search radius", (param, limit), lambda: jax.vmap(
+    return memoised_program("search radius", (param.mapping, limit), lambda: jax.vmap(
         lambda th: jnp.max(limit.radius(param.to_gains(th)))), LEAF, shards)
 
 

@@ -155,6 +155,13 @@ class Parameterization:
     def theta_upper(self) -> np.ndarray:
         return self._theta_of_natural(self.upper)[self.free]
 
+    @property
+    def mapping(self) -> "Parameterization":
+        """This parameterisation without its box (``lower`` and ``upper`` None): what
+        ``to_gains`` reads, so the key of a program that maps theta to gains and does not
+        clip (``tuning.baselines``: the search box around each start shares one program)."""
+        return dataclasses.replace(self, lower=None, upper=None)
+
     def clip(self, theta):
         """Project theta onto the box (works on jnp arrays with any leading axes)."""
         return jnp.clip(theta, jnp.asarray(self.theta_lower, theta.dtype),
