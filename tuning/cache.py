@@ -54,14 +54,14 @@ def memoised_program(tag: str, inputs: Any, make_fn: Callable[[], Callable], out
     instead (every device gets all of them): it is compiled once for every value of them,
     and the returned call passes this ``inputs``' values."""
     args: list = []
-    key, alive = digest((tag, inputs, shards), args)
-    if args:
-        program = _memo(key, alive, lambda: _taking_arguments(
-            tag, inputs, make_fn(), out_tree, list(args), shards))
-        values = tuple(a.get() for a in args)
-        return lambda *xs: program(values, *xs)
-    return memoised(tag, (inputs, shards),
-                    lambda: cached_jit(tag, inputs, make_fn(), out_tree, shards=shards))
+    key, alive = digest((tag, inputs, shards), args)  # without Arguments: the value digest
+    if not args:
+        return _memo(key, alive, lambda: cached_jit(tag, inputs, make_fn(), out_tree,
+                                                    shards=shards))
+    program = _memo(key, alive, lambda: _taking_arguments(
+        tag, inputs, make_fn(), out_tree, list(args), shards))
+    values = tuple(a.get() for a in args)
+    return lambda *xs: program(values, *xs)
 
 
 def _taking_arguments(tag, inputs, fn, out_tree, args, shards):
