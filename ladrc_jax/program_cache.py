@@ -66,10 +66,13 @@ def cached_jit(tag: str, inputs, fn: Callable, out_tree, shards: int = 1,
     takes_arguments : ``fn``'s first argument is the tuple of the values of the
         ``ladrc_jax.program_args.Argument`` s in ``inputs`` (in the order ``digest`` meets
         them), which the file key then counts by position, not by value; with ``shards``,
-        every device gets all of it (the other arguments are split).
+        every device gets all of it (the other arguments are split). A callable
+        ``out_tree`` is then given the arguments after it.
     """
     if isinstance(out_tree, jax.tree_util.PyTreeDef):
         out_tree = (lambda tree: lambda args: tree)(out_tree)
+    if takes_arguments:  # ``out_tree`` is told of the arguments after the values
+        out_tree = (lambda tree_of: lambda args: tree_of(args[1:]))(out_tree)
     mesh = _mesh(shards)
     jitted: dict = {}  # number of positional arguments -> jax.jit of fn
     programs: dict = {}

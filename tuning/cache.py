@@ -71,11 +71,7 @@ def _taking_arguments(tag, inputs, fn, out_tree, args, shards):
         with bound(args, values):
             return fn(*xs)
 
-    tree = out_tree
-    if isinstance(out_tree, jax.tree_util.PyTreeDef):
-        tree = (lambda t: lambda xs: t)(out_tree)
-    return cached_jit(tag, inputs, with_values, lambda xs: tree(xs[1:]), shards=shards,
-                      takes_arguments=True)
+    return cached_jit(tag, inputs, with_values, out_tree, shards=shards, takes_arguments=True)
 
 
 def row_shards(rows: int) -> int:
