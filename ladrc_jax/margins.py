@@ -357,12 +357,13 @@ def envelope_margins(gains, env: Envelope, dt, eso: str = "zoh", plant: str = "e
     """``Margins`` at every envelope point, fields (m, n, 2) (payload, theta2, joint)."""
     b = jnp.asarray(env.b)
 
-    def at(bpoint):  # (2,)
-        return jax.tree_util.tree_map(
-            lambda *xs: jnp.stack(xs),
-            *[joint_margins(gains, j, bpoint[j], dt, eso, plant, n_grid) for j in range(2)])
+    def at(bj, j):
+        return joint_margins(gains, j, bj, dt, eso, plant, n_grid)
 
-    return jax.vmap(jax.vmap(at))(b)
+    # the joint picks its gains by index, so both joints are one vmapped program (half the
+    # HLO of a loop over them)
+    at_point = jax.vmap(at, in_axes=(0, 0))  # (2,) -> fields (2,)
+    return jax.vmap(jax.vmap(at_point, in_axes=(0, None)), in_axes=(0, None))(b, jnp.arange(2))
 
 
 WORST = {"gain_margin_up_db": "min", "gain_margin_down_db": "max", "phase_margin_deg": "min",

@@ -261,8 +261,10 @@ def _points_margins(gains, b, dt, eso, plant) -> mg.Margins:
     def at(bj, j):
         return mg.joint_margins(gains, j, bj, dt, eso, plant)
 
-    per = [jax.vmap(lambda bj, j=j: at(bj, j))(b[:, j]) for j in range(2)]
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs, -1), *per)  # (m, 2)
+    # one program for both joints (the joint picks its gains by index): half the HLO of a
+    # loop over the joints, so the programs that hold it compile and load faster
+    over_points = jax.vmap(at, in_axes=(0, None))
+    return jax.vmap(over_points, in_axes=(1, 0), out_axes=-1)(b, jnp.arange(2))  # (m, 2)
 
 
 def _report_fn(limit):
