@@ -335,6 +335,7 @@ def envelope(arm, reference=None, payloads=DEFAULT_PAYLOADS, n_theta: int = 16,
     only through theta2, so b is exact at these points.
     """
     from ladrc_jax.dynamics import input_gains
+    from ladrc_jax.value_cache import cached
 
     if theta2 is None:
         if reference is None:
@@ -348,8 +349,18 @@ def envelope(arm, reference=None, payloads=DEFAULT_PAYLOADS, n_theta: int = 16,
     theta2 = np.atleast_1d(np.asarray(theta2, float))
     payloads = np.atleast_1d(np.asarray(payloads, float))
     q = np.stack([np.zeros_like(theta2), theta2], axis=-1)
-    b = np.stack([np.asarray(input_gains(arm._replace(payload=float(p)), q)) for p in payloads])
+    def build():
+        return _InputGains(np.stack([np.asarray(input_gains(arm._replace(payload=float(p)), q))
+                                     for p in payloads]))
+
+    # on disk with the value cache: op by op, b is some twenty programs that a fresh process
+    # traces and looks up (about 10 ms each); one program would round differently
+    b = np.asarray(cached("envelope_gains", (arm, payloads, q), build, _InputGains).b)
     return Envelope(theta2, payloads, b)
+
+
+class _InputGains(NamedTuple):
+    b: Any  # (m, n, 2) input gains of an envelope
 
 
 def envelope_margins(gains, env: Envelope, dt, eso: str = "zoh", plant: str = "exact",

@@ -200,6 +200,8 @@ def run(args) -> int:
 
 
 def _run(args, bar, t0) -> int:
+    import jax
+
     import ladrc_jax as lj
     from ladrc_jax.cli import UsageError
     from ladrc_jax.cli_files import arm_from_args, reference_from_args, start_gains
@@ -235,9 +237,11 @@ def _run(args, bar, t0) -> int:
             "armature": np.asarray(arm.armature, float).tolist(), "plan": plan._asdict(),
             "integrator": args.integrator, "eso": args.eso}
 
+    to_gains = jax.jit(start.param.to_gains)  # one program for the display, not one per op
+
     def progress(i, info):
         b = int(np.argmin(np.asarray(info["objective"])))
-        g = start.param.to_gains(np.asarray(info["theta"][b]))
+        g = to_gains(np.asarray(info["theta"][b]))
         bar.update(i, f"J={float(info['objective'][b]):.4g} {_gains_text(start.param, g)}")
 
     hist, multi = tn.tune(problem, start, lr=args.lr, patience=_patience(args),

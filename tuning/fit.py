@@ -356,9 +356,10 @@ def _time(fn, *args, repeats: int = 2, stage=None, name="") -> tuple[float, floa
 
 
 def batch_tree(tree, k: int, dtype):
-    """Repeat every leaf of a pytree (e.g. ``Weights``) k times along a new leading axis."""
+    """Repeat every leaf of a pytree (e.g. ``Weights``) k times along a new leading axis
+    (numpy arrays: on the host, no operation of JAX to trace)."""
     return jax.tree_util.tree_map(
-        lambda w: jnp.broadcast_to(jnp.asarray(w, dtype), (k,) + jnp.shape(w)), tree)
+        lambda w: np.broadcast_to(np.asarray(w, dtype), (k,) + np.shape(w)), tree)
 
 
 def measure_costs(objective: Objective, param: Parameterization, theta, weights=None,
@@ -422,9 +423,10 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
     of evaluating the start again.
     """
     stage = stage or (lambda text: None)
-    theta0 = jnp.atleast_2d(jnp.asarray(theta0, jnp.result_type(float)))
+    # on the host: each operation of JAX would be a program to trace and look up
+    theta0 = np.atleast_2d(np.asarray(theta0, jnp.result_type(float)))
     k, dtype = theta0.shape[0], theta0.dtype
-    w = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), weights_batched)
+    w = jax.tree_util.tree_map(lambda x: np.asarray(x, dtype), weights_batched)
     fingerprint = run_fingerprint(objective, param, k, meta)
     opt_template = jax.vmap(optimizer.init)(theta0)
     saved = None
@@ -454,9 +456,9 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
         t_start -= st.elapsed
     else:
         stage(f"compiling the {mode} gradient" + (f" ({shards} devices)" if shards > 1 else ""))
-        zero = jnp.zeros(k, dtype)
+        zero = np.zeros(k, dtype)
         s0 = evaluated if evaluated is not None else step(
-            theta0, zero, jnp.zeros_like(theta0), zero, opt_template, zero, w)
+            theta0, zero, np.zeros_like(theta0), zero, opt_template, zero, w)
         if not bool(np.all(np.asarray(s0.ok))):
             raise InputError(
                 f"the objective or its gradient is not finite at the start (objective"
@@ -465,7 +467,7 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
                 " choose other start gains")
         rec = {key: [] for key in REC_KEYS}
         st = LoopState(0, s0.theta, s0.value, s0.grad, s0.radius, opt_template,
-                        jnp.ones(k, dtype), k * rollouts_per_grad, time.perf_counter() - t_start,
+                        np.ones(k, dtype), k * rollouts_per_grad, time.perf_counter() - t_start,
                         rec)
         record(rec, st, np.ones(k, bool), np.ones(k), s0.grad_norm)
     stop_reason = "steps"

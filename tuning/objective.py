@@ -287,8 +287,8 @@ class Objective:
         return int(self.reference.t.shape[0])
 
     def scenario(self, i: int) -> lj.Scenario:
-        """Scenario i of the set (unstacked)."""
-        return jax.tree_util.tree_map(lambda x: x[i], self.scenarios)
+        """Scenario i of the set (unstacked; numpy leaves, indexed on the host)."""
+        return jax.tree_util.tree_map(lambda x: np.asarray(x)[i], self.scenarios)
 
     @property
     def dt(self) -> float:
@@ -406,7 +406,10 @@ class Objective:
 
     def plant_arms(self) -> list:
         """The plant ``ArmParams`` of each scenario (payload, mass and armature applied)."""
-        return [lj.plant_arm(self.arm, self.scenario(i)) for i in range(self.n_scenarios)]
+        # one program, not one per operation; numpy leaves, so indexing them is no operation
+        arms = jax.tree_util.tree_map(np.asarray, _plant_arms(self.arm, self.scenarios))
+        return [jax.tree_util.tree_map(lambda x, i=i: x[i], arms)
+                for i in range(self.n_scenarios)]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -437,6 +440,12 @@ class CustomObjective:
 
     def __call__(self, gains, weights=None, remat: bool = False):
         return self.fn(gains, self.weights if weights is None else weights)
+
+
+@jax.jit
+def _plant_arms(arm, scenarios):
+    """``lj.plant_arm`` of every scenario of the stacked ``scenarios``: leaves (S, ...)."""
+    return jax.vmap(lambda s: lj.plant_arm(arm, s))(scenarios)
 
 
 def make_objective(arm: lj.ArmParams | None = None, scenarios: Sequence = DEFAULT_SCENARIOS, *,
