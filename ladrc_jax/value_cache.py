@@ -1,9 +1,11 @@
 """Results of deterministic setup steps kept on disk between processes.
 
 Before its first iteration a tuning run recomputes values that depend only on its settings:
-the joint reference of the plan (CLIK, ``octagon_reference``) and the start moved into the
-feasible set of the loop constraints (``tuning.constraints.restore``: a few hundred margin
-steps, and the tracing of their programs, which JAX's compilation cache does not keep).
+the joint reference of the plan (CLIK, ``octagon_reference``), the operating envelope's
+input gains (``ladrc_jax.margins.envelope``: some twenty operations, each a program to trace
+and look up in a fresh process) and the start moved into the feasible set of the loop
+constraints (``tuning.constraints.restore``: a few hundred margin steps, and the tracing of
+their programs, which JAX's compilation cache does not keep).
 ``cached(tag, inputs, build, kind)`` keeps such a result, a NamedTuple of arrays, in
 ``DIR/<tag>-<digest>.npz`` and returns it bit-identical on the next run.
 

@@ -381,6 +381,35 @@ def test_envelope_gains_are_input_gains_and_span_the_reference():
     np.testing.assert_array_equal(default.payload, mg.DEFAULT_PAYLOADS)
 
 
+def test_envelope_gains_are_kept_by_the_value_cache_bit_identical(values_dir):
+    arm = lj.ArmParams(payload=0.2)
+    theta2 = np.linspace(-1.0, 2.0, 5)
+    built = mg.envelope(arm, payloads=(0.0, 0.75), theta2=theta2)
+    (path,) = values_dir.glob("envelope_gains-*.npz")
+    read = mg.envelope(arm, payloads=(0.0, 0.75), theta2=theta2)
+    np.testing.assert_array_equal(read.b, built.b)
+    assert read.b.dtype == built.b.dtype and isinstance(read.b, np.ndarray)
+    q = np.stack([np.zeros_like(theta2), theta2], axis=-1)
+    for i, p in enumerate((0.0, 0.75)):  # op by op, as without the cache
+        np.testing.assert_array_equal(
+            read.b[i], np.asarray(lj.input_gains(arm._replace(payload=p), q)))
+    other = mg.envelope(arm, payloads=(0.0, 1.5), theta2=theta2)
+    assert len(list(values_dir.glob("envelope_gains-*.npz"))) == 2 and path.exists()
+    assert not np.array_equal(other.b[1], read.b[1])
+
+
+def test_both_joints_in_one_program_equal_each_joint_alone():
+    gains = lj.LADRCGains(jnp.array([20.0, 30.0]), jnp.array([300.0, 480.0]),
+                          jnp.array([14.0, 36.0]))
+    env = mg.envelope(lj.ArmParams(), payloads=(0.0, 1.5), theta2=np.array([0.0, 1.2]))
+    got = mg.envelope_margins(gains, env, 1e-3)
+    for p, t, j in np.ndindex(2, 2, 2):
+        alone = mg.joint_margins(gains, j, env.b[p, t, j], 1e-3)
+        for f in ("phase_margin_deg", "ms", "gain_margin_up_db", "noise_to_torque"):
+            np.testing.assert_allclose(getattr(got, f)[p, t, j], getattr(alone, f),
+                                       rtol=1e-9, err_msg=f"{f} at {(p, t, j)}")
+
+
 def test_worst_case_picks_the_worst_point_per_joint():
     rng = np.random.default_rng(3)
     m = mg.Margins(*(rng.uniform(0.5, 50.0, (3, 5, 2)) for _ in mg.Margins._fields))

@@ -53,6 +53,19 @@ def test_terms_equal_those_of_the_full_trajectory(setup):
         assert not terms.diverged[i] and not bool(out.diverged)
 
 
+def test_plant_arms_are_each_scenario_s_plant_arm(setup):
+    _, _, obj, _, _ = setup
+    arms = obj.plant_arms()
+    assert len(arms) == obj.n_scenarios
+    for i, a in enumerate(arms):
+        s = jax.tree_util.tree_map(lambda x, i=i: jnp.asarray(x)[i], obj.scenarios)
+        alone = lj.plant_arm(obj.arm, s)
+        for f in ("m1", "m2", "payload", "armature"):
+            np.testing.assert_array_equal(np.asarray(getattr(a, f)),
+                                          np.asarray(getattr(alone, f)), err_msg=f)
+    assert float(arms[0].payload) == 0.5
+
+
 def test_objective_is_deterministic_and_a_weighted_sum(setup):
     _, _, obj, lad, _ = setup
     f = jax.jit(obj.__call__)
