@@ -402,12 +402,13 @@ def test_both_joints_in_one_program_equal_each_joint_alone():
     gains = lj.LADRCGains(jnp.array([20.0, 30.0]), jnp.array([300.0, 480.0]),
                           jnp.array([14.0, 36.0]))
     env = mg.envelope(lj.ArmParams(), payloads=(0.0, 1.5), theta2=np.array([0.0, 1.2]))
-    got = mg.envelope_margins(gains, env, 1e-3)
-    for p, t, j in np.ndindex(2, 2, 2):
-        alone = mg.joint_margins(gains, j, env.b[p, t, j], 1e-3)
+    got = jax.jit(lambda g: mg.envelope_margins(g, env, 1e-3))(gains)
+    for j in range(2):  # one program per joint, over the 4 points
+        alone = jax.jit(jax.vmap(lambda b, j=j: mg.joint_margins(gains, j, b, 1e-3)))(
+            env.b[..., j].reshape(-1))
         for f in ("phase_margin_deg", "ms", "gain_margin_up_db", "noise_to_torque"):
-            np.testing.assert_allclose(getattr(got, f)[p, t, j], getattr(alone, f),
-                                       rtol=1e-9, err_msg=f"{f} at {(p, t, j)}")
+            np.testing.assert_allclose(np.asarray(getattr(got, f))[..., j].reshape(-1),
+                                       getattr(alone, f), rtol=1e-9, err_msg=f"{f}, joint {j}")
 
 
 def test_worst_case_picks_the_worst_point_per_joint():
