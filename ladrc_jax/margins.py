@@ -349,6 +349,7 @@ def envelope(arm, reference=None, payloads=DEFAULT_PAYLOADS, n_theta: int = 16,
     theta2 = np.atleast_1d(np.asarray(theta2, float))
     payloads = np.atleast_1d(np.asarray(payloads, float))
     q = np.stack([np.zeros_like(theta2), theta2], axis=-1)
+
     def build():
         return _InputGains(np.stack([np.asarray(input_gains(arm._replace(payload=float(p)), q))
                                      for p in payloads]))
