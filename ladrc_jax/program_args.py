@@ -12,9 +12,12 @@ only by its position among the distinct ones met (in traversal order), its shape
 the key of a program that takes them as arguments.
 
 Inside the traced function, ``arg.get()`` returns the program's argument (``bound``);
-anywhere else, its value as an array of the default float dtype. Code that reads the value
-must use ``get()``: reading ``arg.value`` in a traced function would fold in one value for
-a program that every value shares.
+anywhere else, its value as an array (a float value in the default float dtype, an integer
+one in its own). Code that reads the value must use ``get()``: reading ``arg.value`` in a
+traced function would fold in one value for a program that every value shares.
+
+``arguments(tree)`` wraps every array of a pytree (an objective's scenario set: loads,
+pulses, noise keys), ``values(tree)`` reads them back with ``get()``.
 """
 
 from __future__ import annotations
@@ -22,27 +25,31 @@ from __future__ import annotations
 import contextlib
 import contextvars
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Argument", "bound"]
+__all__ = ["Argument", "bound", "arguments", "values"]
 
 # id(Argument) -> its value in the program being traced; None: none bound (never mutated)
 _BOUND: contextvars.ContextVar = contextvars.ContextVar("ladrc_jax_program_args", default=None)
 
 
 class Argument:
-    """A float (or float array) that a program takes as an argument (module docstring).
+    """A float or integer (or an array of them) that a program takes as an argument (module
+    docstring).
 
     Attributes
     ----------
-    value : numpy float64 array (any shape), read-only.
+    value : numpy array (any shape), read-only: float64 for a float (or bool) value, the
+        value's own dtype for an integer one (a uint32 PRNG key stays uint32).
     """
 
     __slots__ = ("value",)
 
     def __init__(self, value):
-        v = np.array(value, dtype=np.float64)
+        v = np.array(value)
+        v = np.array(v, dtype=v.dtype if np.issubdtype(v.dtype, np.integer) else np.float64)
         v.flags.writeable = False
         object.__setattr__(self, "value", v)
 
@@ -54,9 +61,14 @@ class Argument:
 
     def get(self):
         """The bound argument inside the traced program (``bound``), else the value as an
-        array of the default float dtype."""
+        array (floats in the default float dtype, integers in their own)."""
         v = (_BOUND.get() or {}).get(id(self))
-        return jnp.asarray(self.value, jnp.result_type(float)) if v is None else v
+        if v is not None:
+            return v
+        integer = np.issubdtype(self.value.dtype, np.integer)
+        # converted on the host and transferred: no conversion program to compile or load
+        return jax.device_put(self.value.astype(self.value.dtype if integer
+                                                else jnp.result_type(float)))
 
     def __repr__(self) -> str:
         return f"Argument({self.value.tolist()!r})"
@@ -74,3 +86,15 @@ def bound(args, values):
         yield
     finally:
         _BOUND.reset(token)
+
+
+def arguments(tree):
+    """``tree`` with every leaf an ``Argument`` of its value (leaves that are Arguments
+    already kept)."""
+    return jax.tree_util.tree_map(lambda x: x if isinstance(x, Argument) else Argument(x), tree)
+
+
+def values(tree):
+    """``tree`` with every ``Argument`` leaf replaced by ``get()`` (other leaves kept): the
+    program's arguments while it is traced (``bound``), the values anywhere else."""
+    return jax.tree_util.tree_map(lambda x: x.get() if isinstance(x, Argument) else x, tree)

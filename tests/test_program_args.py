@@ -159,3 +159,24 @@ def test_a_sharded_program_gives_every_device_the_whole_argument(tmp_path):
     r = subprocess.run([sys.executable, "-c", _SHARDED, str(tmp_path / "values")], env=env,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
+
+
+def test_an_integer_argument_keeps_its_dtype_and_a_tree_is_wrapped_leaf_by_leaf():
+    """A PRNG key stays uint32 (the program's argument and the value outside it); a
+    NamedTuple of arrays becomes one of Arguments and reads back with ``values``."""
+    from ladrc_jax.program_args import arguments, values
+
+    key = Argument(np.array([0, 7], np.uint32))
+    assert key.value.dtype == np.uint32 and key.get().dtype == jnp.uint32
+    assert Argument(True).value.dtype == np.float64  # bool: a float, as before
+    args = []
+    vc.digest(key, args)
+    assert vc.digest(Argument(np.array([1, 2], np.uint32)), [])[0] == vc.digest(key, [])[0]
+    assert vc.digest(Argument([1.0, 2.0]), [])[0] != vc.digest(key, [])[0]  # another dtype
+    tree = arguments({"a": np.arange(3.0), "k": np.array([0, 1], np.uint32)})
+    assert all(isinstance(v, Argument) for v in tree.values())
+    assert arguments(tree)["a"] is tree["a"]  # Arguments kept
+    out = values(tree)
+    assert out["a"].tolist() == [0.0, 1.0, 2.0] and out["k"].dtype == jnp.uint32
+    with bound([tree["a"]], [jnp.ones(3)]):
+        assert values(tree)["a"].tolist() == [1.0, 1.0, 1.0]
