@@ -78,7 +78,9 @@ def feed_value(h, x, alive: list, args: list | None = None) -> None:
     """Feed the value of ``x`` to the hash ``h``; objects without a value (functions) count
     by identity and are appended to ``alive`` (keep them alive while the digest is used).
     With a list ``args``, each ``ladrc_jax.program_args.Argument`` counts by its position
-    among the distinct ones met (appended to ``args``), shape and dtype, not by its value."""
+    among the distinct ones met (appended to ``args``), shape and dtype, not by its value.
+    A dataclass field with ``metadata={"digest": False}`` is left out (another field holds
+    its value, e.g. ``tuning.objective.Objective.scenario_args``)."""
     if x is None or isinstance(x, (bool, int, float, str, bytes, complex)):
         h.update(f"{type(x).__name__}:{x!r};".encode())
     elif isinstance(x, Argument):
@@ -99,6 +101,8 @@ def feed_value(h, x, alive: list, args: list | None = None) -> None:
     elif dataclasses.is_dataclass(x) and not isinstance(x, type):
         h.update(f"{type(x).__qualname__}(".encode())
         for f in dataclasses.fields(x):
+            if f.metadata.get("digest", True) is False:  # another field stands for it
+                continue
             h.update(f"{f.name}=".encode())
             feed_value(h, getattr(x, f.name), alive, args)
         h.update(b")")

@@ -117,3 +117,15 @@ def test_the_command_line_turns_it_on_and_off_with_the_compilation_cache():
             vc.disable_value_cache()
         else:
             vc.enable_value_cache(before)
+
+
+def test_a_field_marked_digest_false_is_left_out_of_the_value_key():
+    import dataclasses
+
+    @dataclasses.dataclass(frozen=True)
+    class Held:
+        shown: object
+        hidden: object = dataclasses.field(default=None, metadata={"digest": False})
+
+    assert vc.value_key(Held(1.0, np.zeros(3))) == vc.value_key(Held(1.0, np.ones(3)))
+    assert vc.value_key(Held(1.0)) != vc.value_key(Held(2.0))
