@@ -192,3 +192,30 @@ def test_batched_terms_are_those_of_each_gain_set(setup):
     each = [float(obj(member(gains, i), member(w, i))) for i in range(k)]
     np.testing.assert_allclose(np.asarray(v), each, rtol=1e-12)
     assert len(set(each)) == k  # the weights and gains differ between the members
+
+
+def test_another_seed_shares_the_stored_program_and_gives_its_own_numbers(setup, values_dir):
+    """The stored programs take the scenario set as arguments: the objectives of two seeds
+    (other noise keys) share one program, each call gives the numbers of a program that
+    folds its own scenarios in, and a digest by value still tells the two apart."""
+    from ladrc_jax import value_cache as vc
+    from ladrc_jax.program_cache import SUFFIX
+    from tuning import cache
+
+    arm, ref, _, lad, _ = setup
+    cache.clear()
+    objs = [make_objective(arm, ("nominal", "corner_steps"), plan=PLAN, config=CFG,
+                           reference=ref, seed=seed) for seed in (0, 1)]
+    got = [o.concrete_terms(lad) for o in objs]
+    for o, g in zip(objs, got, strict=True):
+        folded = jax.jit(o.terms)(lad)  # outside a stored program: the values as constants
+        for a, b in zip(jax.tree_util.tree_leaves(folded), jax.tree_util.tree_leaves(g),
+                        strict=True):
+            np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-12)
+    assert not np.allclose(got[0].increment, got[1].increment, rtol=1e-6)  # other noise
+    assert len(list(values_dir.glob(f"objective-terms-*{SUFFIX}"))) == 1
+    assert vc.value_key(objs[0]) != vc.value_key(objs[1])
+    assert vc.digest(objs[0], [])[0] == vc.digest(objs[1], [])[0]
+    # the scenarios enter digests through scenario_args only
+    key = np.asarray(objs[1].scenario_args.noise_key.value)
+    assert key.dtype == np.uint32 and key.tolist() == np.asarray(objs[1].scenarios.noise_key).tolist()

@@ -59,6 +59,7 @@ import numpy as np
 import ladrc_jax as lj
 from ladrc_jax.errors import InputError, InputTypeError
 from ladrc_jax.params import check_range
+from ladrc_jax.program_args import arguments, values
 from tuning.cache import memoised_program
 
 TUNING_PLAN = lj.OctagonPlan(approach_time=1.0, segment_time=0.5, hold_time=0.0)
@@ -267,16 +268,26 @@ class Objective:
     plan : the ``OctagonPlan`` of the reference.
     constraint : ``tuning.constraints.MarginLimit`` or None: loop-margin constraints whose
         barrier is added to the value (``make_objective(constraints=...)``).
+    scenario_args : ``scenarios`` as ``ladrc_jax.program_args.Argument`` s (set from it):
+        the stored programs take the scenario set as arguments, so another seed (other
+        noise keys) or other loads and pulses of the same shapes reuse the compiled
+        programs; results kept by value still tell scenario sets apart. ``scenarios`` itself
+        is left out of digests (``ladrc_jax.value_cache.feed_value``): this field stands
+        for it.
     """
 
     arm: lj.ArmParams
     reference: lj.Reference
-    scenarios: lj.Scenario
+    scenarios: lj.Scenario = dataclasses.field(metadata={"digest": False})
     names: tuple
     weights: Weights
     config: ObjectiveConfig
     plan: lj.OctagonPlan
     constraint: Any = None
+    scenario_args: lj.Scenario = dataclasses.field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "scenario_args", arguments(self.scenarios))
 
     @property
     def n_scenarios(self) -> int:
@@ -300,6 +311,11 @@ class Objective:
         """Loop settings of the rollouts (``config.loop``)."""
         return self.config.loop
 
+    def _scenario_set(self) -> lj.Scenario:
+        """The stacked scenarios in traced code: the program's arguments where it takes them
+        (``scenario_args``), the values elsewhere."""
+        return values(self.scenario_args)
+
     def _rollout_terms(self, gains, s, remat: bool) -> Terms:
         """Raw terms of one rollout: ``gains`` on scenario ``s`` (both unbatched)."""
         ref = self.reference
@@ -310,7 +326,7 @@ class Objective:
     def terms(self, gains, remat: bool = False) -> Terms:
         """Raw terms per scenario, each (S,)."""
         gains = lj.as_arrays(gains)
-        return jax.vmap(lambda s: self._rollout_terms(gains, s, remat))(self.scenarios)
+        return jax.vmap(lambda s: self._rollout_terms(gains, s, remat))(self._scenario_set())
 
     def batched_terms(self, gains, remat: bool = False) -> Terms:
         """``terms`` of K gain sets (leading axis K), each (K, S), as one vmap over K x S
@@ -321,7 +337,7 @@ class Objective:
         k, s = jax.tree_util.tree_leaves(gains)[0].shape[0], self.n_scenarios
         lane_gains = jax.tree_util.tree_map(lambda a: jnp.repeat(a, s, axis=0), gains)
         lane_scen = jax.tree_util.tree_map(
-            lambda a: jnp.tile(a, (k,) + (1,) * (jnp.ndim(a) - 1)), self.scenarios)
+            lambda a: jnp.tile(a, (k,) + (1,) * (jnp.ndim(a) - 1)), self._scenario_set())
         t = jax.vmap(lambda g, sc: self._rollout_terms(g, sc, remat))(lane_gains, lane_scen)
         return jax.tree_util.tree_map(lambda a: a.reshape((k, s) + a.shape[1:]), t)
 
