@@ -8,6 +8,7 @@ and the final objective against another checkout's, ratios in one run.
     python benchmarks/bench_tune.py --iterations 20 --starts 8   # a short check
     python benchmarks/bench_tune.py --starts 0 --resident 3      # + 3 calls in one process
     python benchmarks/bench_tune.py --starts 0 --levels 50 40    # other phase-margin limits
+    python benchmarks/bench_tune.py --starts 0 --seeds 1 2       # other noise seeds
 
 The batched run (the default command with ``--starts N``, its search baseline included) goes
 twice on the devices ``tune`` picks (one per core that divides N) and twice with
@@ -26,7 +27,9 @@ runs the command line's entry point again sees. "--min-phase-margin L" rows (``-
 default 50) are the default command with another limit, each its own process after the warm
 run, whose cache holds the programs of the default limit (45 deg) only: what trying another
 limit costs (the limits are arguments of the programs, not constants; with ``--root``, the
-other tree's runs of the same limits too). Columns: wall time, time to the first
+other tree's runs of the same limits too). "--seed S" rows (``--seeds``, default 1) likewise:
+another seed's noise keys after the warm run (the scenario set is an argument of the
+programs too). Columns: wall time, time to the first
 iteration, fit time, iterations/s, objective and held-out drops, random search's best at the
 same rollout budget, rollouts, and how many the tuner needed to match the baseline.
 """
@@ -149,6 +152,8 @@ def main(argv=None) -> int:
     ap.add_argument("--compare", action="store_true", help="also seeds 1 and 2, tuned PID")
     ap.add_argument("--resident", type=int, default=2, metavar="K",
                     help="calls of the default command in one process (0: skip; default 2)")
+    ap.add_argument("--seeds", type=int, nargs="*", default=[1], metavar="S",
+                    help="--seed S runs after the warm run (default 1; none: skip)")
     ap.add_argument("--levels", type=float, nargs="*", default=[50.0], metavar="DEG",
                     help="other --min-phase-margin limits, each run after the warm one"
                     " (none: skip; default 50)")
@@ -175,16 +180,21 @@ def main(argv=None) -> int:
             return r, wall, first
 
         levels = [f"{v:g}" for v in args.levels]
+        seeds = [str(v) for v in args.seeds]
         if args.root is not None:
             one("other: cold", cache="other", root=args.root)
             one("other: warm (default)", cache="other", root=args.root)
             for v in levels:
                 one(f"other: --min-phase-margin {v}", "--min-phase-margin", v, cache="other",
                     root=args.root)
+            for v in seeds:
+                one(f"other: --seed {v}", "--seed", v, cache="other", root=args.root)
         one("cold")
         one("warm (default)")
         for v in levels:
             one(f"--min-phase-margin {v}", "--min-phase-margin", v)
+        for v in seeds:
+            one(f"--seed {v}", "--seed", v)
         if args.resident:
             outs = [tmp / f"resident{k}" for k in range(args.resident)]
             for k, (r, wall, first) in enumerate(run_resident(outs, *it, cache=tmp / "cache")):
@@ -209,14 +219,17 @@ def main(argv=None) -> int:
         f"\ntime to the first iteration: cold {c[2]:.1f} s, warm"
         f" {res['warm (default)'][2]:.1f} s; default tune {w:.1f} s wall"
     )
-    for v in levels:
-        r, wl, fl = res[f"--min-phase-margin {v}"]
-        line = (f"another limit, --min-phase-margin {v} after the warm run: wall {wl:.1f} s ="
-                f" {wl / w:.2f} x the warm default run's, first iteration {fl:.1f} s")
-        if args.root is not None:
-            _, wo, fo = res[f"other: --min-phase-margin {v}"]
-            line += f"; other tree {wo:.1f} s, first iteration {fo:.1f} s ({wo / wl:.2f} x)"
-        print(line)
+    for what, flag, vs in (("limit", "--min-phase-margin", levels),
+                           ("seed", "--seed", seeds)):
+        for v in vs:
+            r, wl, fl = res[f"{flag} {v}"]
+            line = (f"another {what}, {flag} {v} after the warm run: wall {wl:.1f} s ="
+                    f" {wl / w:.2f} x the warm default run's, first iteration {fl:.1f} s")
+            if args.root is not None:
+                _, wo, fo = res[f"other: {flag} {v}"]
+                line += (f"; other tree {wo:.1f} s, first iteration {fo:.1f} s"
+                         f" ({wo / wl:.2f} x)")
+            print(line)
     if args.resident > 1:
         later = [res[f"one process, call {k}"] for k in range(2, args.resident + 1)]
         same = all(r["final"] == res["warm (default)"][0]["final"] for r, _, _ in later)
