@@ -127,6 +127,61 @@ def test_the_iteration_runs_from_a_stored_program_with_the_same_numbers(problem,
                                       getattr(runs["traced here"], field))
 
 
+def test_another_learning_rate_shares_the_stored_iteration_with_the_same_numbers(
+        problem, values_dir):
+    """lr and the plateau's patience are arguments of the compiled iteration: two settings,
+    one stored program, each run the numbers of an optimiser that folds them in (a chain
+    built by hand)."""
+    from tuning.fit import DEFAULT_CLIP, PLATEAU_FACTOR, PLATEAU_FLOOR, PLATEAU_RTOL
+
+    obj, p, lim = problem
+    tuning_cache.clear()
+    vc.enable_value_cache(values_dir)
+    settings = {0.05: 5, 0.1: 1}  # lr: patience
+    runs = {lr: fit(obj, LAD, default_optimizer(lr, patience=n), steps=3, param=p, limit=lim,
+                    mode="forward") for lr, n in settings.items()}
+    assert len(list(values_dir.glob("fit-step-*.jaxexport"))) == 1
+    vc.disable_value_cache()
+    for lr, run in runs.items():
+        by_hand = optax.chain(optax.clip_by_global_norm(DEFAULT_CLIP), optax.adam(lr),
+                              optax.contrib.reduce_on_plateau(
+                                  factor=PLATEAU_FACTOR, patience=settings[lr],
+                                  rtol=PLATEAU_RTOL,
+                                  min_scale=PLATEAU_FLOOR))
+        want = fit(obj, LAD, by_hand, steps=3, param=p, limit=lim, mode="forward")
+        np.testing.assert_allclose(run.theta, want.theta, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(run.objective, want.objective, rtol=1e-12)
+    tuning_cache.clear()
+    step = np.abs(runs[0.1].theta[1] - runs[0.1].theta[0])
+    assert np.all(step > 1.5 * np.abs(runs[0.05].theta[1] - runs[0.05].theta[0]))
+
+
+def test_the_patience_argument_is_the_one_each_run_gave():
+    """On a plateau (the objective falls by far less than the plateau's 0.1 %), patience 1
+    halves the step after one iteration and patience 5 does not: the program shared by the
+    two settings reads each run's patience, not the first one's."""
+    traces = []
+
+    def flat(g, w):
+        traces.append(1)
+        return 1.0 + 1e-4 * jnp.sum(jnp.log(g.wc))
+
+    obj = CustomObjective(flat, names=("flat",))
+    p = parameterization(LAD)
+    tuning_cache.clear()
+    steps = {}
+    for n in (5, 1, 5):
+        h = fit(obj, LAD, default_optimizer(0.1, patience=n), steps=3, param=p, mode="forward")
+        steps.setdefault(n, []).append(np.abs(np.diff(h.theta[:, 0])))
+        if len(steps) == 1:
+            first = len(traces)
+    assert len(traces) == first  # the later runs traced nothing
+    np.testing.assert_allclose(steps[5][0], [0.1, 0.1, 0.1], rtol=1e-3)
+    np.testing.assert_allclose(steps[1][0], [0.1, 0.05, 0.025], rtol=1e-3)
+    np.testing.assert_array_equal(steps[5][1], steps[5][0])
+    tuning_cache.clear()
+
+
 def test_pid_is_tuned_by_the_same_loop(problem):
     obj, _, _ = problem
     h = fit(obj, PID, steps=4, mode="forward", rollouts_per_grad=10.0)

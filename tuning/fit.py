@@ -55,6 +55,7 @@ import numpy as np
 import optax
 
 from ladrc_jax.errors import InputError
+from ladrc_jax.program_args import Argument
 from tuning.cache import memoised, memoised_program, row_shards
 from tuning.checkpoint import (
     remove_stale_temporaries,
@@ -101,8 +102,10 @@ def default_optimizer(lr: float = DEFAULT_LR, clip: float = DEFAULT_CLIP,
     constant step circles the optimum (the default LADRC problem's objective wanders by
     0.1 % from iteration 60 to 200), the step shrinks and the iterate settles. The state
     is the optimiser's, so checkpoints keep it and a resumed run follows the same path.
-    The same (lr, clip, patience) gives the same object, so the compiled iteration of
-    ``fit`` (keyed by the optimiser) is reused by later runs in the process.
+    The same (lr, clip, patience) gives the same object, and lr and patience are arguments
+    of the compiled iteration of ``fit``, not constants: a run with another lr or patience
+    (not None) reuses the iteration that an earlier run in the process, or a stored program
+    on disk, has (``ladrc_jax.program_args``).
     """
     if not (lr > 0 and np.isfinite(lr)):
         raise InputError(f"lr={lr} is out of range; allowed (0, inf)")
@@ -117,21 +120,41 @@ _SETTINGS: dict = {}  # id of a default_optimizer object -> its settings (object
 
 @lru_cache(maxsize=None)
 def _optimizer(lr: float, clip: float, patience: int | None):
+    opt = _chain(lr, clip, patience)
+    # lr and patience as program arguments: another --lr or --lr-patience reuses the
+    # compiled iteration (_traced_optimizer); None (no plateau) is another program
+    count = None if patience is None else Argument(np.int32(patience))
+    _SETTINGS[id(opt)] = ("default_optimizer", Argument(lr), clip, count, PLATEAU_FACTOR,
+                          PLATEAU_RTOL, PLATEAU_FLOOR)
+    return opt
+
+
+def _chain(lr, clip: float, patience):
+    """The transformation of ``default_optimizer``; ``lr`` and ``patience`` (an integer or
+    None) numbers or traced scalars."""
     parts = [optax.clip_by_global_norm(clip), optax.adam(lr)]
     if patience is not None:
         parts.append(optax.contrib.reduce_on_plateau(
             factor=PLATEAU_FACTOR, patience=patience, rtol=PLATEAU_RTOL,
             min_scale=PLATEAU_FLOOR))
-    opt = optax.chain(*parts)
-    _SETTINGS[id(opt)] = ("default_optimizer", lr, clip, patience, PLATEAU_FACTOR,
-                          PLATEAU_RTOL, PLATEAU_FLOOR)
-    return opt
+    return optax.chain(*parts)
 
 
 def _optimizer_value(optimizer):
-    """The settings of a ``default_optimizer`` object (a value that names what it computes);
-    any other transformation as itself (a value only by identity)."""
+    """The settings of a ``default_optimizer`` object (a value that names what it computes;
+    its lr an ``Argument``); any other transformation as itself (a value only by identity)."""
     return _SETTINGS.get(id(optimizer), optimizer)
+
+
+def _traced_optimizer(optimizer):
+    """``optimizer`` for a traced program: a ``default_optimizer`` built again with its lr
+    read by ``Argument.get`` (the program's arguments in a stored program), any other as it
+    is. Its state is the same tree (Adam's and the plateau's state hold neither)."""
+    settings = _SETTINGS.get(id(optimizer))
+    if settings is None:
+        return optimizer
+    _, lr, clip, count = settings[:4]
+    return _chain(lr.get(), clip, None if count is None else count.get())
 
 
 class History(NamedTuple):
@@ -299,9 +322,9 @@ def compile_step(objective, param, mode, limit, optimizer, shards: int = 1):
     def build():
         vg = _members_value_and_grad(objective, param, mode)
         radius_fn = _radius_fn(param, limit)
-        tx = optax.with_extra_args_support(optimizer)
 
         def _update(grad, opt_state, theta, value):  # value: for schedules that read it
+            tx = optax.with_extra_args_support(_traced_optimizer(optimizer))  # lr: argument
             return tx.update(grad, opt_state, theta, value=value)
 
         applies = limit_applies(param, limit)
