@@ -9,6 +9,7 @@ and the final objective against another checkout's, ratios in one run.
     python benchmarks/bench_tune.py --starts 0 --resident 3      # + 3 calls in one process
     python benchmarks/bench_tune.py --starts 0 --levels 50 40    # other phase-margin limits
     python benchmarks/bench_tune.py --starts 0 --seeds 1 2       # other noise seeds
+    python benchmarks/bench_tune.py --starts 0 --lrs 0.03 0.1    # other learning rates
 
 The batched run (the default command with ``--starts N``, its search baseline included) goes
 twice on the devices ``tune`` picks (one per core that divides N) and twice with
@@ -27,11 +28,12 @@ runs the command line's entry point again sees. "--min-phase-margin L" rows (``-
 default 50) are the default command with another limit, each its own process after the warm
 run, whose cache holds the programs of the default limit (45 deg) only: what trying another
 limit costs (the limits are arguments of the programs, not constants; with ``--root``, the
-other tree's runs of the same limits too). "--seed S" rows (``--seeds``, default 1) likewise:
-another seed's noise keys after the warm run (the scenario set is an argument of the
-programs too). Columns: wall time, time to the first
-iteration, fit time, iterations/s, objective and held-out drops, random search's best at the
-same rollout budget, rollouts, and how many the tuner needed to match the baseline.
+other tree's runs of the same limits too). "--seed S" rows (``--seeds``, default 1) and
+"--lr L" rows (``--lrs``, default 0.03) likewise: another seed's noise keys, another step
+size after the warm run (the scenario set and the optimiser's lr are arguments of the
+programs too). Columns: wall time, time to the first iteration, fit time, iterations/s,
+objective and held-out drops, random search's best at the same rollout budget, rollouts,
+and how many the tuner needed to match the baseline.
 """
 
 from __future__ import annotations
@@ -154,6 +156,8 @@ def main(argv=None) -> int:
                     help="calls of the default command in one process (0: skip; default 2)")
     ap.add_argument("--seeds", type=int, nargs="*", default=[1], metavar="S",
                     help="--seed S runs after the warm run (default 1; none: skip)")
+    ap.add_argument("--lrs", type=float, nargs="*", default=[0.03], metavar="L",
+                    help="--lr L runs after the warm run (default 0.03; none: skip)")
     ap.add_argument("--levels", type=float, nargs="*", default=[50.0], metavar="DEG",
                     help="other --min-phase-margin limits, each run after the warm one"
                     " (none: skip; default 50)")
@@ -179,22 +183,18 @@ def main(argv=None) -> int:
             print(_row(label, r, wall, first), flush=True)
             return r, wall, first
 
-        levels = [f"{v:g}" for v in args.levels]
-        seeds = [str(v) for v in args.seeds]
+        after = [(what, flag, f"{v:g}") for what, flag, vs in (
+            ("limit", "--min-phase-margin", args.levels), ("seed", "--seed", args.seeds),
+            ("step size", "--lr", args.lrs)) for v in vs]
         if args.root is not None:
             one("other: cold", cache="other", root=args.root)
             one("other: warm (default)", cache="other", root=args.root)
-            for v in levels:
-                one(f"other: --min-phase-margin {v}", "--min-phase-margin", v, cache="other",
-                    root=args.root)
-            for v in seeds:
-                one(f"other: --seed {v}", "--seed", v, cache="other", root=args.root)
+            for _, flag, v in after:
+                one(f"other: {flag} {v}", flag, v, cache="other", root=args.root)
         one("cold")
         one("warm (default)")
-        for v in levels:
-            one(f"--min-phase-margin {v}", "--min-phase-margin", v)
-        for v in seeds:
-            one(f"--seed {v}", "--seed", v)
+        for _, flag, v in after:
+            one(f"{flag} {v}", flag, v)
         if args.resident:
             outs = [tmp / f"resident{k}" for k in range(args.resident)]
             for k, (r, wall, first) in enumerate(run_resident(outs, *it, cache=tmp / "cache")):
@@ -219,17 +219,14 @@ def main(argv=None) -> int:
         f"\ntime to the first iteration: cold {c[2]:.1f} s, warm"
         f" {res['warm (default)'][2]:.1f} s; default tune {w:.1f} s wall"
     )
-    for what, flag, vs in (("limit", "--min-phase-margin", levels),
-                           ("seed", "--seed", seeds)):
-        for v in vs:
-            r, wl, fl = res[f"{flag} {v}"]
-            line = (f"another {what}, {flag} {v} after the warm run: wall {wl:.1f} s ="
-                    f" {wl / w:.2f} x the warm default run's, first iteration {fl:.1f} s")
-            if args.root is not None:
-                _, wo, fo = res[f"other: {flag} {v}"]
-                line += (f"; other tree {wo:.1f} s, first iteration {fo:.1f} s"
-                         f" ({wo / wl:.2f} x)")
-            print(line)
+    for what, flag, v in after:
+        r, wl, fl = res[f"{flag} {v}"]
+        line = (f"another {what}, {flag} {v} after the warm run: wall {wl:.1f} s ="
+                f" {wl / w:.2f} x the warm default run's, first iteration {fl:.1f} s")
+        if args.root is not None:
+            _, wo, fo = res[f"other: {flag} {v}"]
+            line += f"; other tree {wo:.1f} s, first iteration {fo:.1f} s ({wo / wl:.2f} x)"
+        print(line)
     if args.resident > 1:
         later = [res[f"one process, call {k}"] for k in range(2, args.resident + 1)]
         same = all(r["final"] == res["warm (default)"][0]["final"] for r, _, _ in later)
