@@ -194,18 +194,23 @@ def test_batched_terms_are_those_of_each_gain_set(setup):
     assert len(set(each)) == k  # the weights and gains differ between the members
 
 
-def test_another_seed_shares_the_stored_program_and_gives_its_own_numbers(setup, values_dir):
-    """The stored programs take the scenario set as arguments: the objectives of two seeds
-    (other noise keys) share one program, each call gives the numbers of a program that
-    folds its own scenarios in, and a digest by value still tells the two apart."""
+def test_another_seed_or_arm_shares_the_stored_program_and_gives_its_own_numbers(
+        setup, values_dir):
+    """The stored programs take the arm, the reference and the scenario set as arguments:
+    the objectives of two seeds (other noise keys) and of another arm (its own reference)
+    share one program, each call gives the numbers of a program that folds its own values
+    in, and a digest by value still tells them apart."""
     from ladrc_jax import value_cache as vc
     from ladrc_jax.program_cache import SUFFIX
     from tuning import cache
 
     arm, ref, _, lad, _ = setup
     cache.clear()
-    objs = [make_objective(arm, ("nominal", "corner_steps"), plan=PLAN, config=CFG,
-                           reference=ref, seed=seed) for seed in (0, 1)]
+    heavy = arm._replace(m2=1.3 * arm.m2, armature=(0.01, 0.005))
+    objs = [make_objective(a, ("nominal", "corner_steps"), plan=PLAN, config=CFG,
+                           reference=r, seed=seed)
+            for a, r, seed in ((arm, ref, 0), (arm, ref, 1),
+                               (heavy, lj.octagon_reference(heavy, plan=PLAN), 1))]
     got = [o.concrete_terms(lad) for o in objs]
     for o, g in zip(objs, got, strict=True):
         folded = jax.jit(o.terms)(lad)  # outside a stored program: the values as constants
@@ -213,9 +218,11 @@ def test_another_seed_shares_the_stored_program_and_gives_its_own_numbers(setup,
                         strict=True):
             np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-12)
     assert not np.allclose(got[0].increment, got[1].increment, rtol=1e-6)  # other noise
+    assert not np.allclose(got[1].effort, got[2].effort, rtol=1e-3)  # another plant
     assert len(list(values_dir.glob(f"objective-terms-*{SUFFIX}"))) == 1
-    assert vc.value_key(objs[0]) != vc.value_key(objs[1])
-    assert vc.digest(objs[0], [])[0] == vc.digest(objs[1], [])[0]
-    # the scenarios enter digests through scenario_args only
-    key = np.asarray(objs[1].scenario_args.noise_key.value)
-    assert key.dtype == np.uint32 and key.tolist() == np.asarray(objs[1].scenarios.noise_key).tolist()
+    assert len({vc.value_key(o) for o in objs}) == 3
+    assert len({vc.digest(o, [])[0] for o in objs}) == 1
+    # the scenarios enter digests through arrays only
+    key = np.asarray(objs[1].arrays.scenarios.noise_key.value)
+    assert key.dtype == np.uint32
+    assert key.tolist() == np.asarray(objs[1].scenarios.noise_key).tolist()

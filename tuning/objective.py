@@ -249,6 +249,15 @@ def terms_reducer(s: lj.Scenario, sat_onset: float, n: int, dtype) -> lj.Reducer
     return lj.Reducer(lambda carry0: (jnp.zeros(2, dtype), jnp.zeros(4, dtype)), update, finish)
 
 
+class ObjectiveArrays(NamedTuple):
+    """The arrays of an ``Objective`` that its programs take as arguments
+    (``Objective.arrays``)."""
+
+    arm: Any
+    reference: Any
+    scenarios: Any
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Objective:
     """A scalar objective of controller gains over a stacked scenario set.
@@ -268,26 +277,28 @@ class Objective:
     plan : the ``OctagonPlan`` of the reference.
     constraint : ``tuning.constraints.MarginLimit`` or None: loop-margin constraints whose
         barrier is added to the value (``make_objective(constraints=...)``).
-    scenario_args : ``scenarios`` as ``ladrc_jax.program_args.Argument`` s (set from it):
-        the stored programs take the scenario set as arguments, so another seed (other
-        noise keys) or other loads and pulses of the same shapes reuse the compiled
-        programs; results kept by value still tell scenario sets apart. ``scenarios`` itself
-        is left out of digests (``ladrc_jax.value_cache.feed_value``): this field stands
-        for it.
+    arrays : ``ObjectiveArrays`` of ``arm``, ``reference`` and ``scenarios`` as
+        ``ladrc_jax.program_args.Argument`` s (set from them): the stored programs take the
+        arm, the reference and the scenario set as arguments, so another seed (other noise
+        keys), other loads and pulses, another arm or another plan of the same shapes reuse
+        the compiled programs; results kept by value still tell them apart. ``arm``,
+        ``reference`` and ``scenarios`` themselves are left out of digests
+        (``ladrc_jax.value_cache.feed_value``): this field stands for them.
     """
 
-    arm: lj.ArmParams
-    reference: lj.Reference
+    arm: lj.ArmParams = dataclasses.field(metadata={"digest": False})
+    reference: lj.Reference = dataclasses.field(metadata={"digest": False})
     scenarios: lj.Scenario = dataclasses.field(metadata={"digest": False})
     names: tuple
     weights: Weights
     config: ObjectiveConfig
     plan: lj.OctagonPlan
     constraint: Any = None
-    scenario_args: lj.Scenario = dataclasses.field(init=False, repr=False)
+    arrays: ObjectiveArrays = dataclasses.field(init=False, repr=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "scenario_args", arguments(self.scenarios))
+        object.__setattr__(self, "arrays", arguments(
+            ObjectiveArrays(self.arm, self.reference, self.scenarios)))
 
     @property
     def n_scenarios(self) -> int:
@@ -311,22 +322,22 @@ class Objective:
         """Loop settings of the rollouts (``config.loop``)."""
         return self.config.loop
 
-    def _scenario_set(self) -> lj.Scenario:
-        """The stacked scenarios in traced code: the program's arguments where it takes them
-        (``scenario_args``), the values elsewhere."""
-        return values(self.scenario_args)
+    def _traced(self) -> "ObjectiveArrays":
+        """The arm, reference and stacked scenarios in traced code: the program's arguments
+        where it takes them (``arrays``), the values elsewhere."""
+        return values(self.arrays)
 
     def _rollout_terms(self, gains, s, remat: bool) -> Terms:
         """Raw terms of one rollout: ``gains`` on scenario ``s`` (both unbatched)."""
-        ref = self.reference
+        arm, ref, _ = self._traced()
         reducer = terms_reducer(s, self.config.sat_onset, ref.t.shape[0], ref.x.dtype)
-        return lj.run_loop(self.arm, gains, ref, s, reducer, dt=self.dt, options=self.options,
+        return lj.run_loop(arm, gains, ref, s, reducer, dt=self.dt, options=self.options,
                            remat=remat)
 
     def terms(self, gains, remat: bool = False) -> Terms:
         """Raw terms per scenario, each (S,)."""
         gains = lj.as_arrays(gains)
-        return jax.vmap(lambda s: self._rollout_terms(gains, s, remat))(self._scenario_set())
+        return jax.vmap(lambda s: self._rollout_terms(gains, s, remat))(self._traced().scenarios)
 
     def batched_terms(self, gains, remat: bool = False) -> Terms:
         """``terms`` of K gain sets (leading axis K), each (K, S), as one vmap over K x S
@@ -337,7 +348,7 @@ class Objective:
         k, s = jax.tree_util.tree_leaves(gains)[0].shape[0], self.n_scenarios
         lane_gains = jax.tree_util.tree_map(lambda a: jnp.repeat(a, s, axis=0), gains)
         lane_scen = jax.tree_util.tree_map(
-            lambda a: jnp.tile(a, (k,) + (1,) * (jnp.ndim(a) - 1)), self._scenario_set())
+            lambda a: jnp.tile(a, (k,) + (1,) * (jnp.ndim(a) - 1)), self._traced().scenarios)
         t = jax.vmap(lambda g, sc: self._rollout_terms(g, sc, remat))(lane_gains, lane_scen)
         return jax.tree_util.tree_map(lambda a: a.reshape((k, s) + a.shape[1:]), t)
 
