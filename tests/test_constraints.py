@@ -162,6 +162,40 @@ def test_other_limits_share_the_programs_and_keep_their_own_numbers(setup, monke
                                   alone.slack["min_phase_margin_deg"])
 
 
+def test_another_arm_shares_the_programs_and_keeps_its_own_numbers(setup, monkeypatch):
+    """Another arm (armature, link mass): its objective, envelope and limits are arguments
+    of the first arm's programs, so restoring, tuning and reporting build none, and the
+    numbers are those of programs built for it alone."""
+    obj, param, start = setup
+    built = []
+    real = cache._taking_arguments
+    monkeypatch.setattr(cache, "_taking_arguments", lambda *a: built.append(a[0]) or real(*a))
+
+    def run(arm):
+        o = make_objective(arm, ("nominal@1.5", "corner_steps"), plan=PLAN, config=obj.config,
+                           constraints=Constraints())
+        g = restore(param, o.constraint, start)
+        h = fit(o, g, steps=3, param=param, mode="forward", rollouts_per_grad=1.0)
+        return o.constraint.report(h.final_gains), h
+
+    nominal = lj.ArmParams()
+    other = nominal._replace(armature=(0.012, 0.006), m2=1.2 * nominal.m2)
+    rep0, h0 = run(nominal)
+    n = len(built)
+    rep1, h1 = run(other)
+    assert len(built) == n  # every program of the second arm was the first one's
+    assert not np.allclose(h0.objective, h1.objective, rtol=1e-3)  # another plant
+    assert not np.allclose(rep0.values["max_ms"], rep1.values["max_ms"], rtol=1e-3)
+    cache.clear()
+    jax.clear_caches()
+    alone, h_alone = run(other)
+    assert {"margin report", "fit step"} <= set(built[n:])  # built again once cleared
+    for a, b in ((h1.objective, h_alone.objective), (h1.theta, h_alone.theta)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for name in rep1.values:
+        np.testing.assert_array_equal(rep1.values[name], alone.values[name])
+
+
 def test_a_design_s_slack_moves_with_the_limit_over_its_scale(setup):
     """The same design against PM limits 47 and 50 deg: the same worst-case values, slacks
     (value - limit) / 5 deg apart by 3 / 5, and Ms (limit 2.0 in both) unchanged."""

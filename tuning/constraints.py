@@ -149,7 +149,9 @@ class MarginLimit(StabilityLimit):
     b_uncertainty : ``Constraints.b_uncertainty`` (already applied to ``b``).
     barrier_weight : ``Constraints.barrier_weight`` (a constant of the programs: XLA folds
         it with the objective's other constants, and the default tune keeps its rounding).
-    b : (m, 2) true input gains of the envelope points (b_scale applied), per joint.
+    b : (m, 2) true input gains of the envelope points (b_scale applied), per joint; an
+        argument of the programs as well (another arm's envelope reuses them; digests
+        count ``b_arg`` for it).
     kinds : controllers it applies to (LADRC and PID: the margins exist for both).
     """
 
@@ -157,8 +159,13 @@ class MarginLimit(StabilityLimit):
     levels: Any = None
     b_uncertainty: float = 1.0
     barrier_weight: float = 0.05
-    b: Any = None
+    b: Any = dataclasses.field(default=None, metadata={"digest": False})
     kinds: tuple = ("ladrc", "pid")
+    b_arg: Any = dataclasses.field(init=False, repr=False)
+
+    def __post_init__(self):
+        super().__post_init__()
+        object.__setattr__(self, "b_arg", None if self.b is None else Argument(self.b))
 
     @property
     def constraints(self) -> Constraints:
@@ -174,7 +181,7 @@ class MarginLimit(StabilityLimit):
         return self.levels.get()[i]
 
     def _margins(self, gains) -> mg.Margins:
-        b = jnp.asarray(self.b, jnp.result_type(float))
+        b = self.b_arg.get()  # the program's argument inside a stored program
         return _points_margins(gains, b, self.dt, self.eso, self.plant)
 
     def values_and_slack(self, gains):

@@ -35,6 +35,7 @@ import numpy as np
 
 import ladrc_jax as lj
 from ladrc_jax.errors import InputError, InputTypeError
+from ladrc_jax.program_args import arguments, values
 
 CONTROLLERS = ("ladrc", "pid")
 FIELDS = {"ladrc": ("wc", "ratio", "b0"), "pid": ("kp", "ki", "kd")}
@@ -320,19 +321,25 @@ class StabilityLimit:
         trusted. (It still admits wc down to about 0.5 rad/s, whose pole is exp(-wc dt).)
     """
 
-    arms: tuple
+    arms: tuple = dataclasses.field(metadata={"digest": False})
     dt: float
     eso: str = "zoh"
     plant: str = "exact"
     rho_max: float = DEFAULT_RHO_MAX
     kinds: tuple = ("ladrc",)  # controllers the limit applies to
+    # ``arms`` as program arguments (``ladrc_jax.program_args``): the programs that check
+    # the limit serve every arm of the same shapes; digests count this field for ``arms``
+    arm_args: tuple = dataclasses.field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "arm_args", arguments(tuple(self.arms)))
 
     def radius(self, gains):
         """(2,) worst-case spectral radius per joint over ``arms``."""
         from ladrc_jax import theory
 
         rs = [theory.stability_radius(gains, a, self.dt, self.eso, plant=self.plant)
-              for a in self.arms]
+              for a in values(self.arm_args)]
         return jnp.max(jnp.stack(rs), axis=0)
 
     def report(self, gains) -> StabilityReport:
