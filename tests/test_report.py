@@ -88,3 +88,37 @@ def test_design_lines_print_every_scenario_and_margin_with_dashes_for_missing_va
     assert "delay margin — ms" in lines[2]
     assert lines[3].endswith("joint 1 19.00 .. 21.50, joint 2 50.00 .. 60.00 rad/s^2/(N m)")
     assert lines[4] == "  wo/wc 4.0, 4.5"
+
+
+def test_the_design_envelope_program_serves_another_arm_with_its_own_margins():
+    """The envelope's input gains are the design-envelope program's argument: a second arm
+    builds no program, and its margins are those of the envelope computed for it."""
+    import jax
+
+    from ladrc_jax import margins as mg
+    from tuning import cache
+
+    cache.clear()
+    built = []
+    real = cache._taking_arguments
+
+    def counting(*a):
+        built.append(a[0])
+        return real(*a)
+
+    cache._taking_arguments = counting
+    try:
+        lad = lj.as_arrays(lj.paper_gains("simulation")[0])
+        arms = [lj.ArmParams(), lj.ArmParams()._replace(armature=(0.012, 0.006))]
+        got = [rp._envelope_fn(a, 1e-3, "zoh", "exact")[1](lad) for a in arms]
+    finally:
+        cache._taking_arguments = real
+        cache.clear()
+    assert built == ["design envelope"]
+    env = mg.envelope(arms[1])  # folded into a program of its own
+    want = jax.jit(lambda g: mg.envelope_margins(g, env, 1e-3))(lad)
+    for f in ("phase_margin_deg", "ms", "noise_to_torque"):
+        np.testing.assert_allclose(np.asarray(getattr(got[1], f)), np.asarray(getattr(want, f)),
+                                   rtol=1e-9, err_msg=f)
+        assert not np.allclose(np.asarray(getattr(got[0], f)), np.asarray(getattr(got[1], f)),
+                               rtol=1e-4), f

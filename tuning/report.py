@@ -133,23 +133,26 @@ _MARGIN_KEYS = ("phase_margin_deg", "ms", "gain_margin_up_db", "gain_margin_down
 
 
 def _envelope_fn(arm, dt, eso, plant):
-    """(envelope, jit(gains -> envelope_margins)) on the analysis envelope, kept per setting."""
+    """(envelope, gains -> envelope_margins) on the analysis envelope of ``arm``: the
+    envelope kept per arm, the program per setting, its traced program on disk
+    (``tuning.cache.memoised_program``). The envelope's input gains are the program's
+    argument (``ladrc_jax.program_args``), so another arm with the same envelope shape
+    reuses the compiled program."""
     import jax
 
     from ladrc_jax import margins as mg
-    from ladrc_jax.program_cache import cached_jit
-    from tuning.cache import memoised
+    from ladrc_jax.program_args import Argument
+    from tuning.cache import memoised, memoised_program
 
     tree = jax.tree_util.tree_structure(mg.Margins(*(0,) * len(mg.Margins._fields)))
-
-    def build():
-        env = mg.envelope(arm)
-        return env, cached_jit("design envelope", inputs,
-                               lambda g: mg.envelope_margins(g, env, dt, eso, plant), tree)
-
     arm = type(arm)(*(None if x is None else np.asarray(x, float) for x in arm))
-    inputs = (arm, float(dt), eso, plant)
-    return memoised("design envelope", inputs, build)
+    env = memoised("design envelope points", arm, lambda: mg.envelope(arm))
+    b = Argument(np.asarray(env.b, float))
+
+    def make():
+        return lambda g: mg.envelope_margins(g, env._replace(b=b.get()), dt, eso, plant)
+
+    return env, memoised_program("design envelope", (b, float(dt), eso, plant), make, tree)
 
 
 def design_summary(arm, gains, *, dt: float = 1e-3, options=None) -> dict:
