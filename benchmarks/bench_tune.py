@@ -10,6 +10,7 @@ and the final objective against another checkout's, ratios in one run.
     python benchmarks/bench_tune.py --starts 0 --levels 50 40    # other phase-margin limits
     python benchmarks/bench_tune.py --starts 0 --seeds 1 2       # other noise seeds
     python benchmarks/bench_tune.py --starts 0 --lrs 0.03 0.1    # other learning rates
+    python benchmarks/bench_tune.py --starts 0 --armatures 0.012,0.006   # other arms
 
 The batched run (the default command with ``--starts N``, its search baseline included) goes
 twice on the devices ``tune`` picks (one per core that divides N) and twice with
@@ -29,8 +30,9 @@ default 50) are the default command with another limit, each its own process aft
 run, whose cache holds the programs of the default limit (45 deg) only: what trying another
 limit costs (the limits are arguments of the programs, not constants; with ``--root``, the
 other tree's runs of the same limits too). "--seed S" rows (``--seeds``, default 1) and
-"--lr L" rows (``--lrs``, default 0.03) likewise: another seed's noise keys, another step
-size after the warm run (the scenario set and the optimiser's lr are arguments of the
+"--lr L" rows (``--lrs``, default 0.03) and "--armature J1 J2" rows (``--armatures``,
+default 0.012,0.006) likewise: another seed's noise keys, another step size, another arm
+after the warm run (the scenario set, the optimiser's lr and the arm are arguments of the
 programs too). Columns: wall time, time to the first iteration, fit time, iterations/s,
 objective and held-out drops, random search's best at the same rollout budget, rollouts,
 and how many the tuner needed to match the baseline.
@@ -158,6 +160,8 @@ def main(argv=None) -> int:
                     help="--seed S runs after the warm run (default 1; none: skip)")
     ap.add_argument("--lrs", type=float, nargs="*", default=[0.03], metavar="L",
                     help="--lr L runs after the warm run (default 0.03; none: skip)")
+    ap.add_argument("--armatures", nargs="*", default=["0.012,0.006"], metavar="J1,J2",
+                    help="--armature J1 J2 runs after the warm run (default 0.012,0.006)")
     ap.add_argument("--levels", type=float, nargs="*", default=[50.0], metavar="DEG",
                     help="other --min-phase-margin limits, each run after the warm one"
                     " (none: skip; default 50)")
@@ -183,18 +187,19 @@ def main(argv=None) -> int:
             print(_row(label, r, wall, first), flush=True)
             return r, wall, first
 
-        after = [(what, flag, f"{v:g}") for what, flag, vs in (
+        after = [(what, flag, [f"{v:g}"]) for what, flag, vs in (
             ("limit", "--min-phase-margin", args.levels), ("seed", "--seed", args.seeds),
             ("step size", "--lr", args.lrs)) for v in vs]
+        after += [("arm", "--armature", a.split(",")) for a in args.armatures]
         if args.root is not None:
             one("other: cold", cache="other", root=args.root)
             one("other: warm (default)", cache="other", root=args.root)
             for _, flag, v in after:
-                one(f"other: {flag} {v}", flag, v, cache="other", root=args.root)
+                one(f"other: {flag} {' '.join(v)}", flag, *v, cache="other", root=args.root)
         one("cold")
         one("warm (default)")
         for _, flag, v in after:
-            one(f"{flag} {v}", flag, v)
+            one(f"{flag} {' '.join(v)}", flag, *v)
         if args.resident:
             outs = [tmp / f"resident{k}" for k in range(args.resident)]
             for k, (r, wall, first) in enumerate(run_resident(outs, *it, cache=tmp / "cache")):
@@ -220,6 +225,7 @@ def main(argv=None) -> int:
         f" {res['warm (default)'][2]:.1f} s; default tune {w:.1f} s wall"
     )
     for what, flag, v in after:
+        v = " ".join(v)
         r, wl, fl = res[f"{flag} {v}"]
         line = (f"another {what}, {flag} {v} after the warm run: wall {wl:.1f} s ="
                 f" {wl / w:.2f} x the warm default run's, first iteration {fl:.1f} s")
