@@ -197,8 +197,8 @@ def test_batched_terms_are_those_of_each_gain_set(setup):
 def test_another_seed_or_arm_shares_the_stored_program_and_gives_its_own_numbers(
         setup, values_dir):
     """The stored programs take the arm, the reference and the scenario set as arguments:
-    the objectives of two seeds (other noise keys) and of another arm (its own reference)
-    share one program, each call gives the numbers of a program that folds its own values
+    the objectives of two seeds (other noise keys), of another arm (its own reference) and
+    of another load (another scenario name) share one program, each call gives the numbers of a program that folds its own values
     in, and a digest by value still tells them apart."""
     from ladrc_jax import value_cache as vc
     from ladrc_jax.program_cache import SUFFIX
@@ -211,6 +211,9 @@ def test_another_seed_or_arm_shares_the_stored_program_and_gives_its_own_numbers
                            reference=r, seed=seed)
             for a, r, seed in ((arm, ref, 0), (arm, ref, 1),
                                (heavy, lj.octagon_reference(heavy, plan=PLAN), 1))]
+    # another load under another name: the names are labels, not part of the program
+    objs.append(make_objective(arm, ("nominal@0.75", "corner_steps"), plan=PLAN, config=CFG,
+                               reference=ref))
     got = [o.concrete_terms(lad) for o in objs]
     for o, g in zip(objs, got, strict=True):
         folded = jax.jit(o.terms)(lad)  # outside a stored program: the values as constants
@@ -220,7 +223,7 @@ def test_another_seed_or_arm_shares_the_stored_program_and_gives_its_own_numbers
     assert not np.allclose(got[0].increment, got[1].increment, rtol=1e-6)  # other noise
     assert not np.allclose(got[1].effort, got[2].effort, rtol=1e-3)  # another plant
     assert len(list(values_dir.glob(f"objective-terms-*{SUFFIX}"))) == 1
-    assert len({vc.value_key(o) for o in objs}) == 3
+    assert len({vc.value_key(o) for o in objs}) == 4
     assert len({vc.digest(o, [])[0] for o in objs}) == 1
     # the scenarios enter digests through arrays only
     key = np.asarray(objs[1].arrays.scenarios.noise_key.value)

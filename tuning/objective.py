@@ -283,13 +283,15 @@ class Objective:
         keys), other loads and pulses, another arm or another plan of the same shapes reuse
         the compiled programs; results kept by value still tell them apart. ``arm``,
         ``reference`` and ``scenarios`` themselves are left out of digests
-        (``ladrc_jax.value_cache.feed_value``): this field stands for them.
+        (``ladrc_jax.value_cache.feed_value``): this field stands for them. So are
+        ``names`` (labels: ``--scenarios nominal@0.5`` after ``nominal@0.75`` reuses the
+        programs too).
     """
 
     arm: lj.ArmParams = dataclasses.field(metadata={"digest": False})
     reference: lj.Reference = dataclasses.field(metadata={"digest": False})
     scenarios: lj.Scenario = dataclasses.field(metadata={"digest": False})
-    names: tuple
+    names: tuple = dataclasses.field(metadata={"digest": False})  # labels only
     weights: Weights
     config: ObjectiveConfig
     plan: lj.OctagonPlan
