@@ -16,8 +16,9 @@ anywhere else, its value as an array (a float value in the default float dtype, 
 one in its own). Code that reads the value must use ``get()``: reading ``arg.value`` in a
 traced function would fold in one value for a program that every value shares.
 
-``arguments(tree)`` wraps every array of a pytree (an objective's scenario set: loads,
-pulses, noise keys), ``values(tree)`` reads them back with ``get()``.
+``arguments(tree)`` wraps every array of a pytree (an objective's arm, reference and
+scenario set), ``values(tree)`` reads them back with ``get()``; a traced leaf (an objective
+built inside ``jit`` or ``grad``, differentiated with respect to its arm) is kept as it is.
 """
 
 from __future__ import annotations
@@ -90,8 +91,10 @@ def bound(args, values):
 
 def arguments(tree):
     """``tree`` with every leaf an ``Argument`` of its value (leaves that are Arguments
-    already kept)."""
-    return jax.tree_util.tree_map(lambda x: x if isinstance(x, Argument) else Argument(x), tree)
+    already, and traced leaves, kept as they are)."""
+    def wrap(x):
+        return x if isinstance(x, (Argument, jax.core.Tracer)) else Argument(x)
+    return jax.tree_util.tree_map(wrap, tree)
 
 
 def values(tree):

@@ -80,7 +80,7 @@ def feed_value(h, x, alive: list, args: list | None = None) -> None:
     With a list ``args``, each ``ladrc_jax.program_args.Argument`` counts by its position
     among the distinct ones met (appended to ``args``), shape and dtype, not by its value.
     A dataclass field with ``metadata={"digest": False}`` is left out (another field holds
-    its value, e.g. ``tuning.objective.Objective.scenario_args``)."""
+    its value, e.g. ``tuning.objective.Objective.arrays``)."""
     if x is None or isinstance(x, (bool, int, float, str, bytes, complex)):
         h.update(f"{type(x).__name__}:{x!r};".encode())
     elif isinstance(x, Argument):

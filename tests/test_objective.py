@@ -198,8 +198,9 @@ def test_another_seed_or_arm_shares_the_stored_program_and_gives_its_own_numbers
         setup, values_dir):
     """The stored programs take the arm, the reference and the scenario set as arguments:
     the objectives of two seeds (other noise keys), of another arm (its own reference) and
-    of another load (another scenario name) share one program, each call gives the numbers of a program that folds its own values
-    in, and a digest by value still tells them apart."""
+    of another load (another scenario name) share one program, each call gives the numbers
+    of a program that folds its own values in, and a digest by value still tells them
+    apart."""
     from ladrc_jax import value_cache as vc
     from ladrc_jax.program_cache import SUFFIX
     from tuning import cache
@@ -229,3 +230,21 @@ def test_another_seed_or_arm_shares_the_stored_program_and_gives_its_own_numbers
     key = np.asarray(objs[1].arrays.scenarios.noise_key.value)
     assert key.dtype == np.uint32
     assert key.tolist() == np.asarray(objs[1].scenarios.noise_key).tolist()
+
+
+def test_an_objective_built_in_traced_code_differentiates_through_its_arm(setup):
+    """Its arrays traced (``grad`` with respect to the plant's link mass): they stay
+    traced, not program arguments, and the derivative matches central differences."""
+    import dataclasses
+
+    _, _, obj, lad, _ = setup
+
+    def value(m2):
+        return dataclasses.replace(obj, arm=obj.arm._replace(m2=m2))(lad)
+
+    m2 = float(obj.arm.m2)
+    got = float(jax.grad(value)(m2))
+    h = 1e-4 * m2
+    want = (float(value(m2 + h)) - float(value(m2 - h))) / (2 * h)
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+    assert got != 0.0

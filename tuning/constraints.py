@@ -49,7 +49,7 @@ import numpy as np
 from ladrc_jax import margins as mg
 from ladrc_jax.errors import InputError
 from ladrc_jax.params import check_range
-from ladrc_jax.program_args import Argument
+from ladrc_jax.program_args import Argument, arguments, values
 from tuning.cache import memoised_program
 from tuning.parameterization import StabilityLimit
 
@@ -165,7 +165,7 @@ class MarginLimit(StabilityLimit):
 
     def __post_init__(self):
         super().__post_init__()
-        object.__setattr__(self, "b_arg", None if self.b is None else Argument(self.b))
+        object.__setattr__(self, "b_arg", arguments(self.b))  # None stays None
 
     @property
     def constraints(self) -> Constraints:
@@ -181,7 +181,7 @@ class MarginLimit(StabilityLimit):
         return self.levels.get()[i]
 
     def _margins(self, gains) -> mg.Margins:
-        b = self.b_arg.get()  # the program's argument inside a stored program
+        b = values(self.b_arg)  # the program's argument inside a stored program
         return _points_margins(gains, b, self.dt, self.eso, self.plant)
 
     def values_and_slack(self, gains):

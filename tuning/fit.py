@@ -142,14 +142,15 @@ def _chain(lr, clip: float, patience):
 
 def _optimizer_value(optimizer):
     """The settings of a ``default_optimizer`` object (a value that names what it computes;
-    its lr an ``Argument``); any other transformation as itself (a value only by identity)."""
+    its lr and patience ``Argument`` s); any other transformation as itself (a value only by
+    identity)."""
     return _SETTINGS.get(id(optimizer), optimizer)
 
 
 def _traced_optimizer(optimizer):
     """``optimizer`` for a traced program: a ``default_optimizer`` built again with its lr
-    read by ``Argument.get`` (the program's arguments in a stored program), any other as it
-    is. Its state is the same tree (Adam's and the plateau's state hold neither)."""
+    and patience read by ``Argument.get`` (the program's arguments in a stored program), any
+    other as it is. Its state is the same tree (Adam's and the plateau's state hold neither)."""
     settings = _SETTINGS.get(id(optimizer))
     if settings is None:
         return optimizer
@@ -324,7 +325,8 @@ def compile_step(objective, param, mode, limit, optimizer, shards: int = 1):
         radius_fn = _radius_fn(param, limit)
 
         def _update(grad, opt_state, theta, value):  # value: for schedules that read it
-            tx = optax.with_extra_args_support(_traced_optimizer(optimizer))  # lr: argument
+            # lr and patience: the program's arguments
+            tx = optax.with_extra_args_support(_traced_optimizer(optimizer))
             return tx.update(grad, opt_state, theta, value=value)
 
         applies = limit_applies(param, limit)
