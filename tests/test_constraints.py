@@ -10,6 +10,7 @@ from helpers import TUNING_SHORT_PLAN as PLAN
 
 import ladrc_jax as lj
 from ladrc_jax import margins as mg
+from ladrc_jax import value_cache as vc
 from tuning import cache
 from tuning.constraints import ConstraintError, Constraints, margin_limit, restore
 from tuning.fit import fit
@@ -125,6 +126,11 @@ def test_robust_mode_checks_scaled_gains(setup):
                                obj.constraint.b)
     assert np.all(robust.report(LAD).values["max_ms"] >= obj.constraint.report(
         LAD).values["max_ms"] - 1e-9)
+    # another uncertainty: other envelope gains (an argument), the same programs
+    wider = margin_limit(obj, Constraints(b_uncertainty=1.8))
+    assert vc.digest(wider, [])[0] == vc.digest(robust, [])[0]
+    assert vc.value_key(wider) != vc.value_key(robust)
+    assert wider.constraints.b_uncertainty == 1.8
 
 
 def _at_level(obj, pm: float):

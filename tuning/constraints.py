@@ -146,7 +146,8 @@ class MarginLimit(StabilityLimit):
     ----------
     active : names of the constraints that are set (``Constraints.active``).
     levels : ``Argument`` of the (len(active),) limits of ``active`` (``limit_levels``).
-    b_uncertainty : ``Constraints.b_uncertainty`` (already applied to ``b``).
+    b_uncertainty : ``Constraints.b_uncertainty`` (already applied to ``b``, so left out
+        of digests: ``--robust 1.5`` after ``--robust 1.3`` reuses the programs).
     barrier_weight : ``Constraints.barrier_weight`` (a constant of the programs: XLA folds
         it with the objective's other constants, and the default tune keeps its rounding).
     b : (m, 2) true input gains of the envelope points (b_scale applied), per joint; an
@@ -157,7 +158,7 @@ class MarginLimit(StabilityLimit):
 
     active: tuple = ()
     levels: Any = None
-    b_uncertainty: float = 1.0
+    b_uncertainty: float = dataclasses.field(default=1.0, metadata={"digest": False})
     barrier_weight: float = 0.05
     b: Any = dataclasses.field(default=None, metadata={"digest": False})
     kinds: tuple = ("ladrc", "pid")
