@@ -329,30 +329,31 @@ class Objective:
         where it takes them (``arrays``), the values elsewhere."""
         return values(self.arrays)
 
-    def _rollout_terms(self, gains, s, remat: bool) -> Terms:
-        """Raw terms of one rollout: ``gains`` on scenario ``s`` (both unbatched)."""
-        arm, ref, _ = self._traced()
+    def _rollout_terms(self, a: "ObjectiveArrays", gains, s, remat: bool) -> Terms:
+        """Raw terms of one rollout: ``gains`` on scenario ``s`` (both unbatched) with the
+        arm and reference of ``a`` (``_traced()``)."""
+        ref = a.reference
         reducer = terms_reducer(s, self.config.sat_onset, ref.t.shape[0], ref.x.dtype)
-        return lj.run_loop(arm, gains, ref, s, reducer, dt=self.dt, options=self.options,
+        return lj.run_loop(a.arm, gains, ref, s, reducer, dt=self.dt, options=self.options,
                            remat=remat)
 
     def terms(self, gains, remat: bool = False) -> Terms:
         """Raw terms per scenario, each (S,)."""
-        gains = lj.as_arrays(gains)
-        return jax.vmap(lambda s: self._rollout_terms(gains, s, remat))(self._traced().scenarios)
+        gains, a = lj.as_arrays(gains), self._traced()
+        return jax.vmap(lambda s: self._rollout_terms(a, gains, s, remat))(a.scenarios)
 
     def batched_terms(self, gains, remat: bool = False) -> Terms:
         """``terms`` of K gain sets (leading axis K), each (K, S), as one vmap over K x S
         rollouts. The same numbers as ``jax.vmap(terms)``; the rollout loop then runs over
         one lane axis instead of two nested ones, which XLA:CPU compiles into a loop about
         1.9x faster for 16 gain sets (the reverse-mode gradient 1.8x; docs/tune_time.md)."""
-        gains = lj.as_arrays(gains)
+        gains, a = lj.as_arrays(gains), self._traced()
         k, s = jax.tree_util.tree_leaves(gains)[0].shape[0], self.n_scenarios
-        lane_gains = jax.tree_util.tree_map(lambda a: jnp.repeat(a, s, axis=0), gains)
+        lane_gains = jax.tree_util.tree_map(lambda x: jnp.repeat(x, s, axis=0), gains)
         lane_scen = jax.tree_util.tree_map(
-            lambda a: jnp.tile(a, (k,) + (1,) * (jnp.ndim(a) - 1)), self._traced().scenarios)
-        t = jax.vmap(lambda g, sc: self._rollout_terms(g, sc, remat))(lane_gains, lane_scen)
-        return jax.tree_util.tree_map(lambda a: a.reshape((k, s) + a.shape[1:]), t)
+            lambda x: jnp.tile(x, (k,) + (1,) * (jnp.ndim(x) - 1)), a.scenarios)
+        t = jax.vmap(lambda g, sc: self._rollout_terms(a, g, sc, remat))(lane_gains, lane_scen)
+        return jax.tree_util.tree_map(lambda x: x.reshape((k, s) + x.shape[1:]), t)
 
     def concrete_terms(self, gains) -> Terms:
         """``terms(gains)`` evaluated by a compiled program kept per objective value."""
