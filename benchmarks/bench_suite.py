@@ -12,7 +12,7 @@ which JAX's tracing, lowering and XLA compilation in the test processes, and the
 persistent compilation cache's writes and reads; the test files and the program families
 with the most seconds. With ``--root OTHER`` the suite of OTHER (its tests, its code first on
 ``sys.path``, this environment's packages) runs first and each figure is printed beside
-it with the ratio, since the shared machine's speed drifts by 15-20 % within an hour:
+it with the ratio, since the shared machine's speed drifts by 15-30 % within an hour:
 compare within one run. ``--out FILE`` writes the figures as JSON.
 """
 
@@ -110,6 +110,9 @@ def main(argv=None) -> int:
     ap.add_argument("--top", type=int, default=12, help="rows of the file and program lists")
     ap.add_argument("--out", type=Path, help="write the figures as JSON to this file")
     args = ap.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
+    if args.root and not (args.root / "tests").is_dir():
+        ap.error(f"--root {args.root}: no tests/ directory there; allowed a checkout of this"
+                 " repository")
     runs = {}
     if args.root:
         runs["baseline"] = run_suite(args.root.resolve(), extra)

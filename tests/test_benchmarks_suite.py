@@ -82,3 +82,10 @@ def test_arguments_after_the_separator_go_to_pytest(argv, monkeypatch):
                         bs.summarise({}, 1.0, "1 passed in 0.90s"))
     assert bs.main(argv) == 0
     assert seen == [(bs.REPO, ["-n0", "tests/x.py"])]
+
+
+def test_a_root_without_tests_is_refused_naming_it(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        bs.main(["--root", str(tmp_path)])
+    assert e.value.code == 2
+    assert f"--root {tmp_path}: no tests/ directory" in capsys.readouterr().err
