@@ -72,7 +72,7 @@ def test_plugin_is_off_without_its_directory(tmp_path):
                         "-p", "no:cacheprovider", "-p", "no:xdist", "test_tiny.py"],
                        cwd=tmp_path, env=env, capture_output=True, text=True)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert sorted(q.name for q in tmp_path.iterdir()) == ["test_tiny.py"]
+    assert not [q for q in tmp_path.rglob("*") if q.suffix in (".json", ".part")]
 
 
 @pytest.mark.parametrize("argv", [["--top", "3", "--", "-n0", "tests/x.py"]])
