@@ -157,7 +157,7 @@ def test_tune_signals_sigkill_sigterm_then_resume_equals_the_uninterrupted_run(t
             break
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)
-    assert proc.returncode == 130 and "nothing saved" in err and not ck.exists()
+    assert proc.returncode == 130 and "nothing saved" in err and not ck.exists(), err
     # SIGKILL twice at random points after a checkpoint, SIGTERM once: state saved, 143
     for k, sig in enumerate((signal.SIGKILL, signal.SIGKILL, signal.SIGTERM)):
         proc = _tune(out, *(["--resume"] if ck.exists() else []))
