@@ -15,7 +15,7 @@ import pytest
 
 import ladrc_jax as lj
 from ladrc_jax.cli import main
-from tuning.checkpoint import Terminated, interrupt_on
+from tuning.checkpoint import Terminated, interrupt_on, raise_if_interrupted
 from tuning.fit import fit
 from tuning.objective import CustomObjective
 
@@ -107,6 +107,48 @@ def test_sigterm_is_handled_like_ctrl_c():
         time.sleep(5)  # the handler raises at once
     assert exc.value.signum == signal.SIGTERM and isinstance(exc.value, KeyboardInterrupt)
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # restored
+
+
+class _SignalledWhileFinalised:
+    """Sends ``signum`` to this process from its ``__del__``: the handler raises there, and
+    Python drops an exception raised in a finaliser (it prints "Exception ignored")."""
+
+    def __init__(self, signum):
+        self.signum = signum
+
+    def __del__(self):
+        os.kill(os.getpid(), self.signum)
+        sum(range(100_000))  # the handler runs at the next bytecode, still in here
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_signal_dropped_in_a_finaliser_is_raised_at_the_next_check():
+    with interrupt_on(signal.SIGINT):
+        raise_if_interrupted()  # nothing received: nothing raised
+        obj = _SignalledWhileFinalised(signal.SIGINT)
+        del obj  # its Terminated is dropped, and the block goes on
+        with pytest.raises(Terminated) as exc:
+            raise_if_interrupted()
+    assert exc.value.signum == signal.SIGINT
+    raise_if_interrupted()  # the block is closed: nothing pending
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_tune_ends_130_on_a_ctrl_c_dropped_while_the_objective_is_built(tmp_path, capsys,
+                                                                         monkeypatch):
+    from tuning import tune as tn
+
+    def dropped(*a, **k):  # Ctrl-C lands in a finaliser: the build returns as if nothing came
+        obj = _SignalledWhileFinalised(signal.SIGINT)
+        del obj
+        return None
+
+    monkeypatch.setattr(tn, "make_problem", dropped)
+    assert main(["tune", *TINY, "--out", str(tmp_path / "x")]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == ("ladrc-jax tune: interrupted; nothing saved (interrupted before the first"
+                       " checkpoint)")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
 
 
 def _tune(out, *extra):

@@ -107,13 +107,22 @@ class Terminated(KeyboardInterrupt):
         self.signum = signum
 
 
+_RECEIVED: list[int] = []  # signals interrupt_on's handler took within the open block
+
+
 @contextlib.contextmanager
 def interrupt_on(*signums: int):
     """Within the block, the given signals (default SIGTERM) raise ``Terminated``, so a run
-    that saves its state on Ctrl-C does so on them too. Only in the main thread."""
+    that saves its state on Ctrl-C does so on them too. Only in the main thread.
+
+    Python drops an exception raised while it runs a ``__del__`` method or a weakref
+    callback (it prints "Exception ignored" and goes on), and a signal's handler runs
+    wherever the interpreter happens to be, so a signal can be lost that way;
+    ``raise_if_interrupted()`` raises it again."""
     signums = signums or (signal.SIGTERM,)
 
     def handler(signum, frame):
+        _RECEIVED.append(signum)
         raise Terminated(signum)
 
     old = {}
@@ -124,6 +133,15 @@ def interrupt_on(*signums: int):
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        _RECEIVED.clear()
+
+
+def raise_if_interrupted() -> None:
+    """``Terminated`` for a signal that ``interrupt_on``'s block received and whose exception
+    was dropped; nothing otherwise. A run calls it where an interrupt may end it (each stage,
+    each iteration): a signal whose exception did propagate has ended the run already."""
+    if _RECEIVED:
+        raise Terminated(_RECEIVED[-1])
 
 
 def flatten_tree(prefix: str, tree) -> dict:

@@ -10,6 +10,7 @@ baseline at the same rollout budget, evaluates the held-out scenarios and writes
 from __future__ import annotations
 
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -181,13 +182,16 @@ def _preflight(args, out: Path, ckpt: Path) -> None:
 
 
 def run(args) -> int:
-    """``tune``, with SIGTERM handled like Ctrl-C (the state is saved on both)."""
+    """``tune``, with SIGTERM handled like Ctrl-C (the state is saved on both); a signal whose
+    exception was dropped (``checkpoint.interrupt_on``) ends the run at the next stage or
+    iteration."""
     from tuning.checkpoint import interrupt_on
     from tuning.progress import Progress
 
     t0 = time.perf_counter()
     _host_devices(args)
-    with interrupt_on(), Progress(args.iterations, f"tune {args.controller}", t0=t0) as bar:
+    with (interrupt_on(signal.SIGTERM, signal.SIGINT),
+          Progress(args.iterations, f"tune {args.controller}", t0=t0) as bar):
         try:
             return _run(args, bar, t0)
         except KeyboardInterrupt as exc:  # anywhere: building, tuning or reporting
@@ -207,16 +211,22 @@ def _run(args, bar, t0) -> int:
     from ladrc_jax.cli_files import arm_from_args, reference_from_args, start_gains
     from tuning import tune as tn
     from tuning import tune_report as tr
+    from tuning.checkpoint import raise_if_interrupted
     from tuning.constraints import ConstraintError
     from tuning.objective import TUNING_PLAN, ObjectiveConfig
 
     out = Path(args.out)
     ckpt = out / CHECKPOINT
     _preflight(args, out, ckpt)
+
+    def stage(text: str, quiet: bool = False) -> None:
+        raise_if_interrupted()  # a Ctrl-C whose exception Python dropped ends the run here
+        bar.stage(text, quiet=quiet)
+
     arm = arm_from_args(args)
     plan = TUNING_PLAN._replace(approach_time=args.approach_time,
                                 segment_time=args.segment_time)
-    bar.stage("building the objective", quiet=True)
+    stage("building the objective", quiet=True)
     problem = tn.make_problem(
         arm, args.scenarios, seed=args.seed, plan=plan, config=ObjectiveConfig(
             loop=lj.LoopOptions(integrator=args.integrator, eso=args.eso),
@@ -226,7 +236,7 @@ def _run(args, bar, t0) -> int:
             args, arm, 1e-3, lambda: lj.octagon_reference(arm, dt=1e-3, plan=plan)))
     lad, pid = start_gains(args.gains)
     init = lad if args.controller == "ladrc" else pid
-    bar.stage("checking the start against the loop constraints", quiet=True)
+    stage("checking the start against the loop constraints", quiet=True)
     try:
         start = tn.feasible_start(problem, args.controller, init, args.on_unstable, args.gains)
     except ConstraintError as e:
@@ -240,6 +250,7 @@ def _run(args, bar, t0) -> int:
     to_gains = jax.jit(start.param.to_gains)  # one program for the display, not one per op
 
     def progress(i, info):
+        raise_if_interrupted()  # within fit's loop: the state is saved
         b = int(np.argmin(np.asarray(info["objective"])))
         g = to_gains(np.asarray(info["theta"][b]))
         bar.update(i, f"J={float(info['objective'][b]):.4g} {_gains_text(start.param, g)}")
@@ -248,10 +259,10 @@ def _run(args, bar, t0) -> int:
                           iterations=args.iterations, mode=args.mode, starts=args.starts,
                           seed=args.seed, checkpoint=ckpt,
                           checkpoint_every=args.checkpoint_every, resume=args.resume,
-                          callback=progress, meta=meta, stage=bar.stage)
+                          callback=progress, meta=meta, stage=stage)
     bar.update(hist.iterations)
-    outcome = _outcome(args, arm, problem, start, init, pid, hist, multi, out, bar.stage)
-    bar.stage("the report: held-out scenarios, constraints, figures of merit")
+    outcome = _outcome(args, arm, problem, start, init, pid, hist, multi, out, stage)
+    stage("the report: held-out scenarios, constraints, figures of merit")
     report = tr.build_report(outcome)
     bar.close()
     report["gains_file"] = "gains.toml"  # the final gains; loads with --gains DIR/gains.toml
