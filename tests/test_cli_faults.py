@@ -109,6 +109,26 @@ def test_sigterm_is_handled_like_ctrl_c():
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # restored
 
 
+@pytest.fixture
+def sigint_handled():
+    """SIGINT raising KeyboardInterrupt in this process, as in an interactive Python, whatever
+    started pytest (a shell starts a background job with SIGINT ignored); restored after."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
+def test_a_signal_the_process_ignores_stays_ignored():
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with interrupt_on(signal.SIGINT, signal.SIGTERM):
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL  # taken
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 class _SignalledWhileFinalised:
     """Sends ``signum`` to this process from its ``__del__``: the handler raises there, and
     Python drops an exception raised in a finaliser (it prints "Exception ignored")."""
@@ -122,7 +142,7 @@ class _SignalledWhileFinalised:
 
 
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
-def test_a_signal_dropped_in_a_finaliser_is_raised_at_the_next_check():
+def test_a_signal_dropped_in_a_finaliser_is_raised_at_the_next_check(sigint_handled):
     with interrupt_on(signal.SIGINT):
         raise_if_interrupted()  # nothing received: nothing raised
         obj = _SignalledWhileFinalised(signal.SIGINT)
@@ -135,7 +155,8 @@ def test_a_signal_dropped_in_a_finaliser_is_raised_at_the_next_check():
 
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_tune_ends_130_on_a_ctrl_c_dropped_while_the_objective_is_built(tmp_path, capsys,
-                                                                         monkeypatch):
+                                                                         monkeypatch,
+                                                                         sigint_handled):
     from tuning import tune as tn
 
     def dropped(*a, **k):  # Ctrl-C lands in a finaliser: the build returns as if nothing came
@@ -176,7 +197,14 @@ def _tune(out, *extra):
         stderr=subprocess.PIPE,
         text=True,
         env=env,
+        preexec_fn=_default_sigint,
     )
+
+
+def _default_sigint():
+    """In the child before it starts Python: SIGINT at its default, so that Python turns it
+    into KeyboardInterrupt even where pytest runs with it ignored (a background job)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _wait_for(path: Path, proc, timeout=300.0):

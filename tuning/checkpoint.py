@@ -113,7 +113,9 @@ _RECEIVED: list[int] = []  # signals interrupt_on's handler took within the open
 @contextlib.contextmanager
 def interrupt_on(*signums: int):
     """Within the block, the given signals (default SIGTERM) raise ``Terminated``, so a run
-    that saves its state on Ctrl-C does so on them too. Only in the main thread.
+    that saves its state on Ctrl-C does so on them too. Only in the main thread. A signal
+    this process ignores (a shell starts a background job with SIGINT ignored) is left
+    ignored, as Python leaves it.
 
     Python drops an exception raised while it runs a ``__del__`` method or a weakref
     callback (it prints "Exception ignored" and goes on), and a signal's handler runs
@@ -128,7 +130,8 @@ def interrupt_on(*signums: int):
     old = {}
     try:
         for s in signums:
-            old[s] = signal.signal(s, handler)
+            if signal.getsignal(s) is not signal.SIG_IGN:  # ignored by the parent: stays so
+                old[s] = signal.signal(s, handler)
         yield
     finally:
         for s, h in old.items():
