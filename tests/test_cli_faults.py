@@ -172,14 +172,22 @@ def test_tune_ends_130_on_a_ctrl_c_dropped_while_the_objective_is_built(tmp_path
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
 
 
+# the command line with SIGINT raising KeyboardInterrupt, as started from an interactive
+# shell, even where pytest runs as a background job (which starts with SIGINT ignored, and
+# its children inherit that)
+_CLI_WITH_CTRL_C = ("import runpy, signal;"
+                    " signal.signal(signal.SIGINT, signal.default_int_handler);"
+                    " runpy.run_module('ladrc_jax.cli', run_name='__main__', alter_sys=True)")
+
+
 def _tune(out, *extra):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("JAX_ENABLE_X64", None)
     return subprocess.Popen(
         [
             sys.executable,
-            "-m",
-            "ladrc_jax.cli",
+            "-c",
+            _CLI_WITH_CTRL_C,
             "tune",
             *TINY,
             "--iterations",
@@ -197,14 +205,7 @@ def _tune(out, *extra):
         stderr=subprocess.PIPE,
         text=True,
         env=env,
-        preexec_fn=_default_sigint,
     )
-
-
-def _default_sigint():
-    """In the child before it starts Python: SIGINT at its default, so that Python turns it
-    into KeyboardInterrupt even where pytest runs with it ignored (a background job)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _wait_for(path: Path, proc, timeout=300.0):
