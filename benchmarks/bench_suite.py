@@ -65,8 +65,8 @@ def summarise(records: dict, wall: float, stdout: str) -> dict:
                 stages[f"{STAGES[name]}_s"] += s
         for name, (s, n) in rec["programs"].items():
             stage, _, program = name.partition(" ")
-            programs[f"{STAGES[stage]} {program}"][0] += s
-            programs[f"{STAGES[stage]} {program}"][1] += n
+            acc = programs[f"{STAGES[stage]} {program}"]
+            acc[0], acc[1] = acc[0] + s, acc[1] + n
         for name, (s, _) in rec["cache"].items():
             cache[f"cache {name}_s"] += s
     for test, s in tests.items():
@@ -104,12 +104,13 @@ def print_figures(runs: dict, top: int) -> None:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    extra = argv[argv.index("--") + 1:] if "--" in argv else []
+    cut = argv.index("--") if "--" in argv else len(argv)
+    own, extra = argv[:cut], argv[cut + 1:]
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", type=Path, help="another checkout, run first as the baseline")
     ap.add_argument("--top", type=int, default=12, help="rows of the file and program lists")
     ap.add_argument("--out", type=Path, help="write the figures as JSON to this file")
-    args = ap.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
+    args = ap.parse_args(own)
     if args.root and not (args.root / "tests").is_dir():
         ap.error(f"--root {args.root}: no tests/ directory there; allowed a checkout of this"
                  " repository")
@@ -119,9 +120,9 @@ def main(argv=None) -> int:
     runs["this tree"] = run_suite(REPO, extra)
     print_figures(runs, args.top)
     if args.out:
-        tmp = args.out.with_suffix(".part")
-        tmp.write_text(json.dumps(runs, indent=1))
-        tmp.replace(args.out)
+        from ladrc_jax.io import atomic_write
+
+        atomic_write(args.out, lambda f: json.dump(runs, f, indent=1))
         print(f"wrote {args.out}")
     return 0
 

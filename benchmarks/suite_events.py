@@ -108,7 +108,7 @@ def pytest_sessionfinish(session):
     # pytest-xdist gives each worker its id (a nested pytest started by a test inherits the
     # worker's environment, so not from PYTEST_XDIST_WORKER)
     worker = getattr(session.config, "workerinput", {}).get("workerid", "controller")
-    path = Path(os.environ[ENV]) / f"{worker}.json"
-    tmp = path.with_suffix(".part")
-    tmp.write_text(json.dumps(_REC.as_json()))
-    tmp.replace(path)
+    from ladrc_jax.io import atomic_write  # here, not at import: conftest sets XLA up first
+
+    atomic_write(Path(os.environ[ENV]) / f"{worker}.json",
+                 lambda f: json.dump(_REC.as_json(), f))

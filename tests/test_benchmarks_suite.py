@@ -61,7 +61,7 @@ def test_plugin_records_a_test_and_its_compilation(tmp_path):
     assert compiled[1] >= 1 and compiled[0] > 0
     assert any(name.startswith("backend_compile_duration jit(") for name in rec["programs"])
     assert rec["first_test_s"] > 0
-    assert not list(events.glob("*.part"))  # written whole
+    assert sorted(q.name for q in events.iterdir()) == ["controller.json"]  # no temporaries
 
 
 def test_plugin_is_off_without_its_directory(tmp_path):
@@ -72,7 +72,7 @@ def test_plugin_is_off_without_its_directory(tmp_path):
                         "-p", "no:cacheprovider", "-p", "no:xdist", "test_tiny.py"],
                        cwd=tmp_path, env=env, capture_output=True, text=True)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert not [q for q in tmp_path.rglob("*") if q.suffix in (".json", ".part")]
+    assert not [q for q in tmp_path.rglob("*") if q.suffix in (".json", ".tmp")]
 
 
 @pytest.mark.parametrize("argv", [["--top", "3", "--", "-n0", "tests/x.py"]])
