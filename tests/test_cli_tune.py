@@ -123,15 +123,28 @@ def test_bad_arguments_exit_2_with_one_line(argv, needle, capsys):
     assert len(err.splitlines()) == 1 and needle in err
 
 
+QUIET = ("building the objective", "checking the start against the loop constraints")
+
+
+def _error_lines(err: str) -> list[str]:
+    """The lines of ``err`` that are not the progress display's: a check that lasts over a
+    second (compiling, restoring the start) is shown off a terminal before its error."""
+    lines = err.strip().splitlines()
+    progress = [ln for ln in lines if ln.startswith("tune ladrc: ")]
+    assert all(ln[len("tune ladrc: "):].startswith(QUIET) for ln in progress), progress
+    return [ln for ln in lines if ln not in progress]
+
+
 def test_bad_values_found_later_exit_2_with_one_line(tmp_path, capsys):
     assert main(["tune", "--scenarios", "bogus", "--out", str(tmp_path)]) == 2
+    bogus = capsys.readouterr().err.strip().splitlines()  # refused before any work
+    assert len(bogus) == 1 and "'bogus'" in bogus[0]
     assert main(["tune", "--resume", "--out", str(tmp_path / "none")]) == 2
     # the bare arm: Table 1 is outside the discrete stability region and is refused
     assert main(["tune", *TINY, "--armature", "0", "0", "--out", str(tmp_path)]) == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 3
-    assert "bogus" in lines[0] and "--resume" in lines[1]
-    assert "outside the discrete stability region" in lines[2]
+    lines = _error_lines(capsys.readouterr().err)
+    assert len(lines) == 2
+    assert "--resume" in lines[0] and "outside the discrete stability region" in lines[1]
 
 
 def test_devices_that_do_not_divide_the_starts_are_refused(tmp_path, capsys):
@@ -174,11 +187,14 @@ def test_identical_runs_write_identical_reports(twice):
 
 
 def test_the_progress_log_names_every_stage_in_order(twice):
-    """Off a terminal, a line at every stage: the work after the iterations is named too."""
+    """Off a terminal, a line at every stage (the checks before the work when they last over
+    a second): the work after the iterations is named too."""
     stages = [re.split(r" \d+/\d+| \(\d", ln.split(": ", 1)[1])[0]  # without count, time
               for ln in twice[1].splitlines() if ln.startswith("tune ladrc: ")]
     first_seen = list(dict.fromkeys(stages))  # in order, each once
-    assert first_seen == ["compiling the forward gradient", "iterating",
+    checks = [s for s in first_seen if s in QUIET]  # shown when they last over a second
+    assert first_seen[:len(checks)] == checks and checks == [s for s in QUIET if s in checks]
+    assert first_seen[len(checks):] == ["compiling the forward gradient", "iterating",
                           "random search at the same cost, for comparison",
                           "design summaries: envelope margins and the paper's scenarios",
                           "figures", "the report: held-out scenarios, constraints, figures"
@@ -188,7 +204,7 @@ def test_the_progress_log_names_every_stage_in_order(twice):
 def test_constraints_no_design_can_meet_exit_2_naming_them(tmp_path, capsys):
     assert main(["tune", *TINY, "--iterations", "2", "--min-phase-margin", "89", "--out",
                  str(tmp_path / "x")]) == 2
-    err = capsys.readouterr().err.strip()
+    err = "\n".join(_error_lines(capsys.readouterr().err))
     assert len(err.splitlines()) == 1
     assert "min_phase_margin_deg=89.0" in err and "best value reached" in err
     assert "nan" not in err.lower()

@@ -65,6 +65,23 @@ def test_quiet_stages_stay_off_a_log_and_an_error_clears_the_terminal_line():
     assert "building" in term.getvalue() and term.getvalue().endswith("\r\x1b[K")
 
 
+def test_a_quiet_stage_that_lasts_is_printed_in_a_log_too():
+    s = io.StringIO()
+    with Progress(5, "tune x", stream=s, tty=False, interval=10.0, quiet_after=0.2) as p:
+        p.stage("building the objective", quiet=True)
+        time.sleep(0.05)
+        p.stage("checking the start against the loop constraints", quiet=True)
+        time.sleep(0.6)  # a cold start compiles its check for seconds
+        assert s.getvalue().startswith("tune x: checking the start")  # before it ends
+        p.stage("compiling the reverse gradient")
+    lines = s.getvalue().splitlines()
+    assert [ln.split(" (")[0] for ln in lines] == [
+        "tune x: checking the start against the loop constraints",
+        "tune x: compiling the reverse gradient", "tune x: compiling the reverse gradient"]
+    assert not any("building" in ln for ln in lines)  # it ended within quiet_after
+    assert float(lines[0].split("(")[1].split(" s)")[0]) >= 0.2
+
+
 def test_stages_after_the_iterations_keep_the_count_and_the_rate_of_the_iterations():
     s = io.StringIO()
     with Progress(3, "tune x", stream=s, tty=False, interval=0.05) as p:

@@ -177,6 +177,18 @@ def check_unique(specs: Sequence) -> None:
                          " appear once")
 
 
+def check_specs(specs: Sequence) -> None:
+    """Raise ``InputError`` for an empty set, a repeated spec or a spec ``parse_spec``
+    refuses: the checks of ``build_scenarios`` that need no work, for a caller to make
+    before any."""
+    if len(specs) == 0:
+        raise InputError("scenarios: an empty set is not allowed; give at least one")
+    check_unique(specs)
+    for spec in specs:
+        if not isinstance(spec, lj.Scenario):
+            parse_spec(spec)
+
+
 def build_scenarios(specs: Sequence, *, plan: lj.OctagonPlan = TUNING_PLAN, seed: int = 0,
                     noise_std: float = DEFAULT_NOISE_STD, u_max=DEFAULT_U_MAX):
     """Scenarios from specs (``NAME``, ``NAME@KG`` or ``Scenario`` objects).
@@ -188,9 +200,7 @@ def build_scenarios(specs: Sequence, *, plan: lj.OctagonPlan = TUNING_PLAN, seed
     -------
     (names tuple, list of Scenario)
     """
-    if len(specs) == 0:
-        raise InputError("scenarios: an empty set is not allowed; give at least one")
-    check_unique(specs)
+    check_specs(specs)
     names, out = [], []
     for i, spec in enumerate(specs):
         if isinstance(spec, lj.Scenario):

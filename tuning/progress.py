@@ -9,9 +9,11 @@ its error.
 
 - on a terminal the line is rewritten in place every ``TTY_INTERVAL_S`` seconds;
 - otherwise (a log file, a pipe, CI) a new line is printed at every stage change, at the
-  first iteration, and every ``LOG_INTERVAL_S`` seconds; "quiet" stages (the checks before
-  the work, which may end in a one-line error) are shown on a terminal only, and a terminal
-  line is cleared when the command fails, so an error stays the only line.
+  first iteration, and ``LOG_INTERVAL_S`` seconds after the last line; a "quiet" stage (the
+  checks before the work, which usually end at once, or in a one-line error) is printed
+  only once it has lasted ``QUIET_AFTER_S`` seconds (a cold start's check of the start
+  compiles for seconds), and a terminal line is cleared when the command fails, so an
+  error that comes at once stays the only line.
 """
 
 from __future__ import annotations
@@ -20,10 +22,12 @@ import sys
 import threading
 import time
 
-__all__ = ["Progress", "TTY_INTERVAL_S", "LOG_INTERVAL_S"]
+__all__ = ["Progress", "TTY_INTERVAL_S", "LOG_INTERVAL_S", "QUIET_AFTER_S"]
 
 TTY_INTERVAL_S = 0.5
 LOG_INTERVAL_S = 5.0
+QUIET_AFTER_S = 1.0
+_TICK_S = 0.1  # how often the refresh thread looks at the clock (at most)
 
 
 class Progress:
@@ -37,6 +41,7 @@ class Progress:
     tty : rewrite in place (True) or print lines (False); default ``stream.isatty()``.
     interval : seconds between refreshes; default by ``tty``.
     t0 : ``time.perf_counter()`` value the elapsed time counts from (default: now).
+    quiet_after : seconds after which a quiet stage is printed off a terminal too.
     """
 
     def __init__(
@@ -47,6 +52,7 @@ class Progress:
         tty: bool | None = None,
         interval: float | None = None,
         t0: float | None = None,
+        quiet_after: float = QUIET_AFTER_S,
     ):
         self.stream = sys.stderr if stream is None else stream
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)()) if tty is None else tty
@@ -59,7 +65,9 @@ class Progress:
             raise ValueError(f"interval={interval} is out of range; allowed (0, inf)")
         self.total, self.desc = int(total), desc
         self.t0 = time.perf_counter() if t0 is None else float(t0)
+        self.quiet_after = float(quiet_after)
         self.stage_name, self.n, self.postfix = "preparing", 0, ""
+        self._t_stage = self._t_emit = time.perf_counter()
         self.t_first = self.t_last = None  # times of the first and the latest iteration
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -94,15 +102,25 @@ class Progress:
                 self.stream.write(text + "\n")
             self.stream.flush()
             self._shown = True
+            self._t_emit = time.perf_counter()
 
     def _refresh(self) -> None:
-        while not self._stop.wait(self.interval):
-            self._emit()
+        while not self._stop.wait(min(self.interval, _TICK_S)):
+            now = time.perf_counter()
+            with self._lock:
+                due = now - self._t_emit >= self.interval
+                if self._quiet and not self.tty and now - self._t_stage >= self.quiet_after:
+                    self._quiet, due = False, True  # a quiet stage that lasts: printed
+            if due:
+                self._emit()
 
     def stage(self, name: str, quiet: bool = False) -> None:
         """Start a stage: shown at once. A ``quiet`` stage (one that may still end in a
-        one-line error, e.g. argument checks) is shown on a terminal only."""
-        self.stage_name, self._quiet = name, bool(quiet)
+        one-line error, e.g. argument checks) is shown at once on a terminal only, off one
+        after ``quiet_after`` seconds."""
+        with self._lock:
+            self._t_stage = time.perf_counter()
+            self.stage_name, self._quiet = name, bool(quiet)
         self._emit()
 
     def update(self, n: int, postfix: str = "") -> None:
@@ -122,13 +140,14 @@ class Progress:
         return self
 
     def __exit__(self, kind, value, tb) -> None:
-        if kind is not None and self.tty and self._shown:  # leave the error on its own
-            self._stop.set()
-            self._thread.join()
+        if kind is None:
+            self.close()
+            return
+        self._stop.set()  # failed: no last state; on a terminal the error is left on its own
+        self._thread.join()
+        if self.tty and self._shown:
             self.stream.write("\r\x1b[K")
             self.stream.flush()
-            return
-        self.close()
 
     def close(self) -> None:
         """Stop refreshing and print the last state (ending the terminal line); nothing when

@@ -60,7 +60,9 @@ def make_problem(
     """Objective and held-out objective; built once per distinct set of values in a process
     (repeated runs reuse their compiled programs). ``reference`` is a function returning the
     tuning reference; ``source`` names where it came from (part of the key)."""
-    from tuning.objective import make_heldout, make_objective
+    from tuning.objective import check_specs, make_heldout, make_objective
+
+    check_specs(scenarios)  # a bad name fails before the reference is computed
 
     def build():
         obj = make_objective(
