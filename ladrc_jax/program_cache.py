@@ -110,14 +110,23 @@ def _mesh(shards: int):
 def _jit_over(mesh, fn, n_args: int, whole: int = 0):
     """``jax.jit`` of ``fn`` (``n_args`` positional arguments) run on every device of
     ``mesh`` on its block of every leading axis, but for the first ``whole`` arguments,
-    which every device gets entire; arguments and results are placed that way (one
-    placement for every call)."""
+    which every device gets entire; arguments and results are placed that way.
+
+    Every argument is put in its place before the call: an array fresh from numpy has no
+    sharding in its type and one returned by the last call has the mesh's, and the two
+    would be two programs to trace and compile (an iteration's inputs mix both, so a
+    loop fed with its own outputs would compile its step three times)."""
     rows, every = jax.sharding.PartitionSpec(SHARD_AXIS), jax.sharding.PartitionSpec()
     specs = tuple(every if i < whole else rows for i in range(n_args))
     split = jax.sharding.NamedSharding(mesh, rows)
     placed = tuple(jax.sharding.NamedSharding(mesh, s) for s in specs)
     body = jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=rows, check_vma=False)
-    return jax.jit(body, in_shardings=placed, out_shardings=split)
+    jitted = jax.jit(body, in_shardings=placed, out_shardings=split)
+
+    def call(*args):
+        return jitted(*map(jax.device_put, args, placed))
+
+    return call
 
 
 def _check_divides(leaves, shards: int) -> None:

@@ -129,14 +129,28 @@ x = jnp.linspace(0.1, 3.0, 8 * 5).reshape(8, 5)
 w = jnp.arange(8.0)
 whole = jax.jit(rows)(x, w)
 half = cached_jit("rows", ("rows",), rows, lambda a: jax.tree_util.tree_structure((0, 0)))
-got = cached_jit("rows", ("rows",), rows, lambda a: jax.tree_util.tree_structure((0, 0)),
-                 shards=2)(x, w)
+sharded = cached_jit("rows", ("rows",), rows, lambda a: jax.tree_util.tree_structure((0, 0)),
+                     shards=2)
+got = sharded(x, w)
 assert len(list(d.glob("*" + SUFFIX))) == 1
 half(x[:4], w[:4])  # the shard's shapes on one device: the same stored program
 assert len(list(d.glob("*" + SUFFIX))) == 1
+vc.disable_value_cache()
+bare = cached_jit("rows", ("rows",), rows, lambda a: jax.tree_util.tree_structure((0, 0)),
+                  shards=2)  # no directory: jax.jit over the mesh
 for a, b in zip(got, whole, strict=True):
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 assert len(got[0].sharding.device_set) == 2
+compiles = []
+jax.monitoring.register_event_duration_secs_listener(
+    lambda event, secs, **kw: compiles.append(event) if "backend_compile" in event else None)
+for program in (sharded, bare):  # stored and not: fed its own outputs, nothing to compile
+    program(x, w)
+    compiles.clear()
+    a, b = program(x, w)  # the shapes of x and of w
+    program(x, b)  # one argument fresh, one from the last call
+    program(a, b)
+    assert compiles == [], compiles
 try:
     cached_jit("rows", ("rows",), rows, lambda a: None, shards=2)(x[:3], w[:3])
 except ValueError as e:
@@ -150,7 +164,8 @@ print("ok")
 def test_a_sharded_call_runs_the_shard_s_stored_program_on_every_device(tmp_path):
     """shards=2 (two host devices, a fresh process): the same numbers as one device, the
     result spread over both, one file shared with an unsharded call of the shard's shapes,
-    and a leading axis that does not divide refused."""
+    no second compilation when fed its own outputs (stored or not), and a leading axis that
+    does not divide refused."""
     env = dict(os.environ)
     env.pop("JAX_ENABLE_X64", None)
     r = subprocess.run([sys.executable, "-c", _SHARDED, str(tmp_path / "values")], env=env,
