@@ -165,14 +165,20 @@ def print_run(label: str, rows: list[dict]) -> None:
               f" {r['longest_s']:6.2f} | {_cell(r['cache read'])}")
 
 
-def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    cut = argv.index("--") if "--" in argv else len(argv)
-    own, extra = argv[:cut], argv[cut + 1:]
+def parse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
+    """(this script's options, the `tune` arguments after ``--``)."""
+    own, extra = argv, []
+    if "--" in argv:
+        i = argv.index("--")
+        own, extra = argv[:i], argv[i + 1:]
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, help="write the figures as JSON to this file")
     ap.add_argument("--worker", type=Path, help=argparse.SUPPRESS)
-    args = ap.parse_args(own)
+    return ap.parse_args(own), extra
+
+
+def main(argv=None) -> int:
+    args, extra = parse(sys.argv[1:] if argv is None else list(argv))
     if args.worker:
         return worker(extra, args.worker)
     figures = {}
