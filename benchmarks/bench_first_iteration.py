@@ -1,5 +1,7 @@
-"""Benchmark of the time to the first tuning iteration, stage by stage: where a cold and a
-warm `ladrc-jax tune` spend their seconds before they iterate, by JAX's compile events.
+"""Benchmark of the time to the first tuning iteration, stage by stage.
+
+Where a cold and a warm `ladrc-jax tune` spend their seconds before they iterate, by JAX's
+compile events:
 
     python benchmarks/bench_first_iteration.py                # cold, warm, cold unconstrained
     python benchmarks/bench_first_iteration.py --out F.json   # + the figures as JSON
