@@ -161,7 +161,7 @@ def test_other_limits_share_the_programs_and_keep_their_own_numbers(setup, monke
     cache.clear()
     jax.clear_caches()
     alone, h_alone = run(47.0)
-    assert {"margin report", "fit step"} <= set(built[n:])  # built again once cleared
+    assert {"loop margins", "fit evaluate"} <= set(built[n:])  # built again once cleared
     for a, b in ((h47.objective, h_alone.objective), (h47.theta, h_alone.theta)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     np.testing.assert_array_equal(rep47.slack["min_phase_margin_deg"],
@@ -195,7 +195,7 @@ def test_another_arm_shares_the_programs_and_keeps_its_own_numbers(setup, monkey
     cache.clear()
     jax.clear_caches()
     alone, h_alone = run(other)
-    assert {"margin report", "fit step"} <= set(built[n:])  # built again once cleared
+    assert {"loop margins", "fit evaluate"} <= set(built[n:])  # built again once cleared
     for a, b in ((h1.objective, h_alone.objective), (h1.theta, h_alone.theta)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     for name in rep1.values:
@@ -215,3 +215,79 @@ def test_a_design_s_slack_moves_with_the_limit_over_its_scale(setup):
     np.testing.assert_array_equal(low.slack["max_ms"], high.slack["max_ms"])
     assert margin_limit(obj, Constraints(min_phase_margin_deg=47.0)).constraints == Constraints(
         min_phase_margin_deg=47.0)
+
+
+def _one(gains):
+    """``gains`` as a batch of one design (the margins program's argument)."""
+    return jax.tree_util.tree_map(lambda x: np.asarray(x, float)[None], lj.as_arrays(gains))
+
+
+def test_the_margins_program_gives_the_slacks_and_their_jacobian(setup):
+    """``margins_program``: the slacks of ``values_and_slack`` and their derivative with
+    respect to wc, wo and b0 of each joint against central differences (float64)."""
+    obj, _, start = setup
+    lim = obj.constraint
+    m = lim.margins_program()(_one(start))
+    direct = jax.jit(lim.values_and_slack)(lj.as_arrays(start))
+    np.testing.assert_allclose(m.slack[0], np.stack([direct[1][n] for n in lim.active]),
+                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(m.stable[0], direct[2])
+    lm = lim.margins_program()
+
+    def slack_at(k, j, step):
+        f = np.array(start[k], float)
+        f[j] += step
+        return np.asarray(lm(_one(start._replace(**{start._fields[k]: f}))).slack[0])
+
+    for k in range(3):
+        for j in range(2):
+            h = 1e-6 * float(start[k][j])
+            fd = (slack_at(k, j, h) - slack_at(k, j, -h)) / (2 * h)
+            np.testing.assert_allclose(np.asarray(m.jac[k][0])[..., j], fd, rtol=1e-5,
+                                       atol=1e-6 * np.abs(fd).max(), err_msg=f"field {k}, {j}")
+
+
+@pytest.mark.parametrize("mode", ["forward", "reverse"])
+def test_the_iteration_reads_the_margins_program_and_keeps_the_one_program_numbers(setup, mode):
+    """The constrained iteration (trial point, margins program, the rest) gives the value,
+    gradient and feasibility index of the whole objective differentiated as one function,
+    and refuses Table 1, which violates the constraints."""
+    from tuning.fit import _compile_eval, batch_tree, compile_step, default_optimizer
+
+    obj, param, start = setup
+    lim = obj.constraint
+    w = batch_tree(obj.weights, 1, np.float64)
+    opt = default_optimizer()
+    step = compile_step(obj, param, mode, lim, opt)
+    for g, feasible in ((start, True), (LAD, False)):
+        th = jax.numpy.asarray(param.from_gains(g))[None]
+        z = np.zeros(1)
+        out = step(th, z, np.zeros_like(th), z, jax.vmap(opt.init)(th), z, w)
+        assert bool(out.ok[0]) is feasible
+        v, grad, r = _compile_eval(obj, param, mode, lim)(th, w)
+        np.testing.assert_allclose(out.trial_radius, r, rtol=1e-12)
+        if feasible:
+            np.testing.assert_allclose(out.trial_value, v, rtol=1e-12)
+            np.testing.assert_allclose(out.grad, grad, rtol=1e-9, atol=1e-9 * np.abs(grad).max())
+        else:
+            assert not np.isfinite(out.trial_value[0]) and not np.isfinite(v[0])
+
+
+def test_restoring_tuning_and_reporting_trace_the_margins_once(setup, monkeypatch):
+    """A constrained fit from an infeasible start (its restoration, the iterations, the
+    report of the result) traces the loop margins once: in the program they all share."""
+    obj, param, _ = setup
+    traced = []
+    real = mg.joint_margins
+    monkeypatch.setattr(mg, "joint_margins", lambda *a: traced.append(1) or real(*a))
+    before = vc.value_cache_dir()  # off: no stored program stands in for the tracing
+    vc.disable_value_cache()
+    cache.clear()
+    jax.clear_caches()
+    try:
+        h = fit(obj, LAD, steps=2, param=param, mode="reverse", rollouts_per_grad=1.0)
+        assert obj.constraint.report(h.final_gains).feasible
+    finally:
+        if before is not None:
+            vc.enable_value_cache(before)
+    assert len(traced) == 1

@@ -215,19 +215,20 @@ class MarginLimit(StabilityLimit):
         """(2,) feasibility index: the spectral radius where the constraints hold, else
         rho_max (1 + violation) > rho_max (module docstring)."""
         _, slack, stable, rad = self.values_and_slack(gains)
-        s = (jnp.min(jnp.stack(list(slack.values())), axis=0) if slack
-             else jnp.where(stable, jnp.inf, -1.0))
+        return self._radius_of(_stacked(slack), stable, rad)
+
+    def _radius_of(self, s, stable, rad):
+        """``radius`` from the (c, 2) slacks, (2,) stable flags and (2,) spectral radii."""
+        s = jnp.min(s, axis=0) if s.shape[0] else jnp.where(stable, jnp.inf, -1.0)
         viol = jnp.where(s > 0, 0.0, 1e-3 - jnp.where(s > 0, 0.0, s))
         return jnp.where(viol > 0, self.rho_max * (1.0 + viol), rad)
 
     def barrier(self, gains):
         """weight * sum over joints and constraints of b(s) (module docstring); inf outside."""
-        return self._barrier_of(self.values_and_slack(gains)[1])
+        return self.barrier_of(_stacked(self.values_and_slack(gains)[1]))
 
-    def _barrier_of(self, slack: dict):
-        if not slack:
-            return jnp.zeros((), jnp.result_type(float))
-        s = jnp.stack(list(slack.values()))
+    def barrier_of(self, s):
+        """``barrier`` from the (c, 2) slacks (``LoopSlacks.slack``)."""
         inside = s > 0
         safe = jnp.where(inside, jnp.minimum(s, 1.0), 1.0)
         b = jnp.where(inside, -jnp.log(safe) + safe - 1.0, jnp.inf)
@@ -235,29 +236,104 @@ class MarginLimit(StabilityLimit):
 
     def violation(self, gains):
         """Sum of relu(RESTORE_TARGET - s)^2: what ``restore`` minimises."""
-        _, slack, _, _ = self.values_and_slack(gains)
-        if not slack:
-            return jnp.zeros((), jnp.result_type(float))
-        s = jnp.stack(list(slack.values()))
-        return jnp.sum(jnp.maximum(RESTORE_TARGET - s, 0.0) ** 2)
+        return violation_of(_stacked(self.values_and_slack(gains)[1]))
 
     def report(self, gains) -> MarginReport:
         from ladrc_jax.params import as_arrays
 
-        values, slack, stable, rad = _report_fn(self)(as_arrays(gains))
-        values = {k: np.asarray(v, float) for k, v in values.items()}
-        slack = {k: np.asarray(v, float) for k, v in slack.items()}
-        st = np.asarray(stable, bool)
+        g = jax.tree_util.tree_map(lambda x: np.asarray(x)[None], as_arrays(gains))
+        m = jax.tree_util.tree_map(lambda x: np.asarray(x)[0], self.margins_program()(g))
+        values = {k: np.asarray(v, float) for k, v in m.values.items()}
+        slack = {k: np.asarray(m.slack[i], float) for i, k in enumerate(self.active)}
+        st = np.asarray(m.stable, bool)
         feasible = bool(st.all() and all(np.all(v > 0) for v in slack.values())
-                        and np.all(np.asarray(rad) < self.rho_max))
+                        and np.all(np.asarray(m.radius) < self.rho_max))
         return MarginReport(values, slack, st, feasible)
 
-
     def barrier_value(self, gains) -> float:
-        """``barrier(gains)`` as a float, from the compiled program of ``report``."""
-        from ladrc_jax.params import as_arrays
+        """``barrier(gains)`` as a float, from the margins' compiled program
+        (``margins_program``)."""
+        s = np.array([self.report(gains).slack[n] for n in self.active]).reshape(-1, 2)
+        return float(self.barrier_of(jnp.asarray(s, jnp.result_type(float))))
 
-        return float(self._barrier_of(_report_fn(self)(as_arrays(gains))[1]))
+    def margins_program(self, shards: int = 1):
+        """The compiled ``LoopSlacks`` of K designs: gains with (K, 2) fields -> fields
+        (K, ...). One program per limit (its levels and envelope are arguments) and K: the
+        report, the feasibility restoration and the tuning iteration all read their margins
+        from it (``tuning.fit.compile_step``), so a process compiles the margins once."""
+        tree = jax.tree_util.tree_structure(
+            LoopSlacks({n: 0 for n in self.active}, 0, (0, 0, 0), 0, 0))
+        return memoised_program("loop margins", self, lambda: jax.vmap(self.slacks), tree,
+                                shards=shards)
+
+    def slacks(self, gains) -> "LoopSlacks":
+        """``LoopSlacks`` of one design: ``values_and_slack`` with the slacks' Jacobian with
+        respect to the gains' first three fields (wc, wo, b0 or kp, ki, kd), by forward
+        mode; the fourth (alpha, tf) is a constant of the parameterisation."""
+        def stacked(first):
+            values, slack, stable, radius = self.values_and_slack(
+                type(gains)(*first, *tuple(gains)[3:]))
+            s = _stacked(slack)
+            return s, (values, s, stable, radius)
+
+        jac, (values, s, stable, radius) = jax.jacfwd(stacked, has_aux=True)(
+            tuple(gains)[:3])
+        return LoopSlacks(values, s, jac, stable, radius)
+
+    def radius_of(self, m: "LoopSlacks"):
+        """``radius`` from a design's ``LoopSlacks`` (fields of one design)."""
+        return self._radius_of(m.slack, m.stable, m.radius)
+
+
+class LoopSlacks(NamedTuple):
+    """The constraints' values and slacks of one design and the slacks' Jacobian.
+
+    Attributes
+    ----------
+    values : {constraint name: (2,) worst value per joint} (``MarginLimit.active``).
+    slack : (c, 2) normalised slacks, one row per active constraint (> 0 holds).
+    jac : three (c, 2, 2) arrays: d slack[i, j] / d field[k] for the gains' first three
+        fields (``MarginLimit.slacks``).
+    stable : (2,) bool, stable at every envelope point.
+    radius : (2,) worst spectral radius over the envelope.
+    """
+
+    values: Any
+    slack: Any
+    jac: Any
+    stable: Any
+    radius: Any
+
+
+def _stacked(slack: dict):
+    """The (c, 2) array of a {name: (2,) slack} dict, in its order ((0, 2) when empty)."""
+    if not slack:
+        return jnp.zeros((0, 2), jnp.result_type(float))
+    return jnp.stack(list(slack.values()))
+
+
+def violation_of(s):
+    """``MarginLimit.violation`` from the (c, 2) slacks."""
+    return jnp.sum(jnp.maximum(RESTORE_TARGET - s, 0.0) ** 2)
+
+
+@jax.custom_jvp
+def frozen_slack(gains, slack, jac):
+    """``slack`` (c, 2), with the derivative of the slacks at ``gains`` (``jac``, a
+    ``LoopSlacks.jac``): the margins computed by ``MarginLimit.margins_program`` enter a
+    traced objective as a function of the gains without being computed again (its
+    tangent is exact at ``gains``, so reverse and forward mode give the margins' gradient)."""
+    return slack
+
+
+@frozen_slack.defjvp
+def _frozen_slack_jvp(primals, tangents):
+    gains, slack, jac = primals
+    d_gains, d_slack, _ = tangents
+    d = d_slack
+    for j, dg in zip(jac, tuple(d_gains)[:3], strict=True):
+        d = d + jnp.einsum("...k,k->...", j, dg)
+    return slack, d
 
 
 @partial(jax.jit, static_argnames=("dt", "eso", "plant"))
@@ -273,14 +349,6 @@ def _points_margins(gains, b, dt, eso, plant) -> mg.Margins:
     # loop over the joints, so the programs that hold it compile and load faster
     over_points = jax.vmap(at, in_axes=(0, None))
     return jax.vmap(over_points, in_axes=(1, 0), out_axes=-1)(b, jnp.arange(2))  # (m, 2)
-
-
-def _report_fn(limit):
-    """``limit.values_and_slack`` compiled once per value of ``limit``, its traced program
-    kept on disk (``tuning.cache.memoised_program``)."""
-    names = {name: 0 for name in limit.active}
-    tree = jax.tree_util.tree_structure((names, names, 0, 0))
-    return memoised_program("margin report", limit, lambda: limit.values_and_slack, tree)
 
 
 def margin_limit(objective, constraints: Constraints, n_theta: int = 12,
@@ -333,13 +401,22 @@ def describe_failure(limit: MarginLimit, gains) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class _Violation:
-    """``limit.violation`` as a function of (gains, weights) with a value (the programs of
-    ``restore``'s fit are then stored and shared between limits, ``tuning.cache``)."""
+    """``limit.violation`` as an objective of ``tuning.fit`` (no rollouts): its value is
+    read from the margins' program of ``limit`` (``constraint``), as the tuning
+    objective's barrier is, so that the restoration compiles no margins of its own."""
 
     limit: MarginLimit
+    weights: Any = None
+    names: tuple = ("margins",)
+    n_steps: int = 0
+    n_scenarios: int = 0
 
-    def __call__(self, gains, weights):
-        return self.limit.violation(gains)
+    @property
+    def constraint(self) -> MarginLimit:
+        return self.limit
+
+    def __call__(self, gains, weights=None, remat: bool = False, slack=None):
+        return self.limit.violation(gains) if slack is None else violation_of(slack)
 
 
 def restore(param, limit: MarginLimit, gains, steps: int = 300, lr: float = 0.05):
@@ -351,14 +428,13 @@ def restore(param, limit: MarginLimit, gains, steps: int = 300, lr: float = 0.05
     the constraint and the best value reached) when none is found.
     """
     from tuning.fit import default_optimizer, fit
-    from tuning.objective import CustomObjective
 
     if limit.report(gains).feasible:
         return gains
     stab = StabilityLimit(limit.arms, limit.dt, limit.eso, limit.plant)
     if param.kind != "ladrc":
         stab = None
-    obj = CustomObjective(_Violation(limit), cost=0, names=("margins",))
+    obj = _Violation(limit)
     g, best, best_v = gains, gains, np.inf
     for _ in range(max(1, -(-int(steps) // _RESTORE_CHUNK))):  # stop at the first feasible
         hist = fit(obj, g, default_optimizer(lr, patience=None), _RESTORE_CHUNK, param=param,

@@ -60,6 +60,7 @@ from tuning.cache import memoised, memoised_program, row_shards
 from tuning.checkpoint import (
     remove_stale_temporaries,
 )
+from tuning.constraints import frozen_slack
 from tuning.objective import Objective, Weights
 from tuning.parameterization import (
     Parameterization,
@@ -228,18 +229,30 @@ class History(NamedTuple):
 
 
 def _value_fn(objective: Objective, param: Parameterization, remat: bool):
-    def value(theta, w):
-        return objective(param.to_gains(theta), w, remat=remat)
+    """value(theta, w, *margins): ``margins`` (when given) are the slacks and their Jacobian
+    at theta (``tuning.constraints.LoopSlacks``' ``slack``, ``jac``), which the objective's
+    barrier then reads instead of computing the margins (``frozen_slack``)."""
+    def value(theta, w, *margins):
+        gains = param.to_gains(theta)
+        slack = frozen_slack(gains, *margins) if margins else None
+        return _call(objective, gains, w, remat, slack)
     return value
 
 
+def _call(objective, gains, w, remat, slack):
+    if slack is None:
+        return objective(gains, w, remat=remat)
+    return objective(gains, w, remat=remat, slack=slack)
+
+
 def _value_and_grad_fn(objective, param, mode: str):
+    """vg(theta, w, *margins) -> (value, gradient with respect to theta)."""
     if mode == "forward":
         value = _value_fn(objective, param, remat=False)
 
-        def vg(theta, w):
+        def vg(theta, w, *margins):
             def pair(t):  # the value traced once, returned as output and as aux
-                v = value(t, w)
+                v = value(t, w, *margins)
                 return v, v
 
             g, v = jax.jacfwd(pair, has_aux=True)(theta)
@@ -251,17 +264,20 @@ def _value_and_grad_fn(objective, param, mode: str):
 
 
 def _members_value_and_grad(objective, param, mode: str):
-    """``jax.vmap(_value_and_grad_fn(...))`` over a member axis: (theta (K, n), w (K, ...))
-    -> (values (K,), gradients (K, n)). In reverse mode an ``Objective`` runs its members'
-    rollouts on one lane axis (``Objective.batched``): the gradient of the sum of the
-    members' values is each member's own gradient, since no member depends on another's
-    coordinates."""
+    """``jax.vmap(_value_and_grad_fn(...))`` over a member axis: (theta (K, n), w (K, ...),
+    *margins (K, ...)) -> (values (K,), gradients (K, n)). In reverse mode an ``Objective``
+    runs its members' rollouts on one lane axis (``Objective.batched``): the gradient of the
+    sum of the members' values is each member's own gradient, since no member depends on
+    another's coordinates."""
     if mode != "reverse" or not isinstance(objective, Objective):
         return jax.vmap(_value_and_grad_fn(objective, param, mode))
 
-    def vg(theta, w):
+    def vg(theta, w, *margins):
         def total(th):
-            v = objective.batched(jax.vmap(param.to_gains)(th), w, remat=True)
+            gains = jax.vmap(param.to_gains)(th)
+            slack = jax.vmap(frozen_slack)(gains, *margins) if margins else None
+            v = (objective.batched(gains, w, remat=True) if slack is None
+                 else objective.batched(gains, w, remat=True, slack=slack))
             return jnp.sum(v), v
 
         (_, v), g = jax.value_and_grad(total, has_aux=True)(theta)
@@ -308,7 +324,7 @@ class _Step(NamedTuple):
 
 
 def compile_step(objective, param, mode, limit, optimizer, shards: int = 1):
-    """One iteration of the loop (module docstring, steps 1-3) as one compiled program:
+    """One iteration of the loop (module docstring, steps 1-3):
     ``step(theta, value, grad, radius, opt_state, scale, w) -> _Step``.
 
     ``shards`` devices each run the iteration of their block of the members
@@ -317,37 +333,130 @@ def compile_step(objective, param, mode, limit, optimizer, shards: int = 1):
 
     With ``scale = 0`` and a zero gradient the trial point is ``theta`` itself (``clip`` of a
     point in the box), which is how the start is evaluated by the same program. With a
-    ``default_optimizer`` the traced program is kept on disk (``ladrc_jax.program_cache``),
+    ``default_optimizer`` the traced programs are kept on disk (``ladrc_jax.program_cache``),
     so a later process with the same objective skips the tracing.
+
+    An objective with loop constraints (its ``constraint``, a
+    ``tuning.constraints.MarginLimit``) is iterated in three programs: the trial point, its
+    margins (``MarginLimit.margins_program``, the program the margin report and the
+    feasibility restoration use, so a process compiles the margins once) and the rest of
+    the iteration, whose barrier and feasibility index read those margins (``frozen_slack``).
+    Otherwise the iteration is one program.
     """
-    def build():
-        vg = _members_value_and_grad(objective, param, mode)
-        radius_fn = _radius_fn(param, limit)
-
-        def _update(grad, opt_state, theta, value):  # value: for schedules that read it
-            # lr and patience: the program's arguments
-            tx = optax.with_extra_args_support(_traced_optimizer(optimizer))
-            return tx.update(grad, opt_state, theta, value=value)
-
-        applies = limit_applies(param, limit)
-        rho_max = limit.rho_max if applies else np.inf
-
-        def step(theta, value, grad, radius, opt_state, scale, w):
-            upd, state_try = jax.vmap(_update)(grad, opt_state, theta, value)
-            theta_try = param.clip(theta + scale[:, None] * upd)
-            v, g = vg(theta_try, w)
-            r = jax.vmap(radius_fn)(theta_try)
-            ok = (jnp.isfinite(v) & jnp.all(jnp.isfinite(g), axis=-1)
-                  & jnp.all(jnp.isfinite(theta_try), axis=-1) & (r < rho_max))
-            pick = partial(_pick, ok)
-            g_new = pick(g, grad)
-            return _Step(pick(theta_try, theta), pick(v, value), g_new, pick(r, radius),
-                         jax.tree_util.tree_map(pick, state_try, opt_state),
-                         jnp.where(ok, jnp.minimum(2.0 * scale, 1.0), 0.5 * scale), ok,
-                         jnp.linalg.norm(g_new, axis=-1), v, r)
-        return step
+    margins = _margins_limit(objective)
     inputs = (objective, param, mode, limit, _optimizer_value(optimizer))
-    return memoised_program("fit step", inputs, build, _step_tree, shards=shards)
+    if margins is None:
+        return memoised_program("fit step", inputs,
+                                lambda: _iteration(objective, param, mode, limit, optimizer),
+                                _step_tree, shards=shards)
+    propose = memoised_program("fit trial", (param, _optimizer_value(optimizer)),
+                               lambda: _proposal(param, optimizer), _trial_tree(param),
+                               shards=shards)
+    at = margins.margins_program(shards)
+    rest = memoised_program("fit evaluate", inputs,
+                            lambda: _evaluation(objective, param, mode, limit, margins),
+                            _step_tree, shards=shards)
+
+    def step(theta, value, grad, radius, opt_state, scale, w):
+        theta_try, state_try, gains_try = propose(grad, opt_state, theta, value, scale)
+        return rest(theta, value, grad, radius, opt_state, scale, w, theta_try, state_try,
+                    at(gains_try))
+    return step
+
+
+def _margins_limit(objective):
+    """The ``MarginLimit`` whose margins ``objective``'s value reads (its ``constraint``,
+    with at least one constraint set), else None."""
+    from tuning.constraints import MarginLimit
+
+    c = getattr(objective, "constraint", None)
+    return c if isinstance(c, MarginLimit) and c.active else None
+
+
+def _update_fn(optimizer):
+    def update(grad, opt_state, theta, value):  # value: for schedules that read it
+        # lr and patience: the program's arguments
+        tx = optax.with_extra_args_support(_traced_optimizer(optimizer))
+        return tx.update(grad, opt_state, theta, value=value)
+    return update
+
+
+def _proposal(param, optimizer, gains: bool = True):
+    """(grad, opt_state, theta, value, scale) -> the trial point, its optimiser state and
+    (``gains``) its gains (K members)."""
+    update = _update_fn(optimizer)
+
+    def propose(grad, opt_state, theta, value, scale):
+        upd, state_try = jax.vmap(update)(grad, opt_state, theta, value)
+        theta_try = param.clip(theta + scale[:, None] * upd)
+        if not gains:
+            return theta_try, state_try
+        return theta_try, state_try, jax.vmap(param.to_gains)(theta_try)
+    return propose
+
+
+def _trial_tree(param):
+    """The output tree of ``_proposal``'s program for its arguments (the opt_state's)."""
+    gains = jax.tree_util.tree_map(lambda x: 0, tuple(param.template))
+    return lambda args: jax.tree_util.tree_structure(
+        (0, args[1], type(param.template)(*gains)))
+
+
+def _accept(theta, value, grad, radius, opt_state, scale, theta_try, state_try, v, g, r,
+            rho_max):
+    """``_Step`` of a trial (value v, gradient g, feasibility index r): accepted where all
+    are finite and r < rho_max."""
+    ok = (jnp.isfinite(v) & jnp.all(jnp.isfinite(g), axis=-1)
+          & jnp.all(jnp.isfinite(theta_try), axis=-1) & (r < rho_max))
+    pick = partial(_pick, ok)
+    g_new = pick(g, grad)
+    return _Step(pick(theta_try, theta), pick(v, value), g_new, pick(r, radius),
+                 jax.tree_util.tree_map(pick, state_try, opt_state),
+                 jnp.where(ok, jnp.minimum(2.0 * scale, 1.0), 0.5 * scale), ok,
+                 jnp.linalg.norm(g_new, axis=-1), v, r)
+
+
+def _rho_max(param, limit) -> float:
+    return limit.rho_max if limit_applies(param, limit) else np.inf
+
+
+def _iteration(objective, param, mode, limit, optimizer):
+    """The whole iteration as one function (an objective without loop constraints)."""
+    vg = _members_value_and_grad(objective, param, mode)
+    radius_fn = _radius_fn(param, limit)
+    propose = _proposal(param, optimizer, gains=False)
+    rho_max = _rho_max(param, limit)
+
+    def step(theta, value, grad, radius, opt_state, scale, w):
+        theta_try, state_try = propose(grad, opt_state, theta, value, scale)
+        v, g = vg(theta_try, w)
+        r = jax.vmap(radius_fn)(theta_try)
+        return _accept(theta, value, grad, radius, opt_state, scale, theta_try, state_try,
+                       v, g, r, rho_max)
+    return step
+
+
+def _evaluation(objective, param, mode, limit, margins):
+    """The iteration after its trial point, given the trial's ``LoopSlacks`` (K members):
+    value and gradient (the barrier from the given margins), feasibility index (from them
+    too when ``limit`` is the objective's constraint) and the accept rule."""
+    vg = _members_value_and_grad(objective, param, mode)
+    rho_max = _rho_max(param, limit)
+    if limit is margins and limit_applies(param, limit):
+        def radii(theta_try, m):
+            r = jax.vmap(lambda mk: jnp.max(margins.radius_of(mk)))(m)
+            return r.astype(theta_try.dtype)
+    else:
+        radius_fn = jax.vmap(_radius_fn(param, limit))
+
+        def radii(theta_try, m):
+            return radius_fn(theta_try)
+
+    def rest(theta, value, grad, radius, opt_state, scale, w, theta_try, state_try, m):
+        v, g = vg(theta_try, w, m.slack, m.jac)
+        return _accept(theta, value, grad, radius, opt_state, scale, theta_try, state_try,
+                       v, g, radii(theta_try, m), rho_max)
+    return rest
 
 
 def _step_tree(args):

@@ -388,22 +388,30 @@ class Objective:
         return tau * (jax.nn.logsumexp(per_scenario / tau, axis=-1) - jnp.log(n))
 
     def __call__(self, gains, weights: Weights | None = None, remat: bool = False,
-                 barrier: bool = True):
+                 barrier: bool = True, slack=None):
         """The objective; with loop constraints (``constraint``, a
         ``tuning.constraints.MarginLimit``) times (1 + their barrier) unless
-        ``barrier=False``."""
+        ``barrier=False``. ``slack``: the constraints' (c, 2) slacks at ``gains`` as a
+        function of them (``tuning.constraints.frozen_slack``) instead of computing the
+        margins here."""
         j = self.reduce(self.per_scenario(self.terms(gains, remat), weights))
         if barrier and self.constraint is not None:
-            j = j * (1.0 + self.constraint.barrier(gains))  # relative barrier (constraints)
+            b = (self.constraint.barrier(gains) if slack is None
+                 else self.constraint.barrier_of(slack))
+            j = j * (1.0 + b)  # relative barrier (constraints)
         return j
 
-    def batched(self, gains, weights: Weights, remat: bool = False, barrier: bool = True):
+    def batched(self, gains, weights: Weights, remat: bool = False, barrier: bool = True,
+                slack=None):
         """``jax.vmap(self)(gains, weights)``, (K,), with the rollouts of all K gain sets on
-        one lane axis (``batched_terms``); ``weights`` batched along K too."""
+        one lane axis (``batched_terms``); ``weights`` batched along K too; ``slack`` (K, c,
+        2) as in ``__call__``."""
         terms = self.batched_terms(gains, remat)
         j = jax.vmap(lambda t, w: self.reduce(self.per_scenario(t, w)))(terms, weights)
         if barrier and self.constraint is not None:
-            j = j * (1.0 + jax.vmap(self.constraint.barrier)(lj.as_arrays(gains)))
+            b = (jax.vmap(self.constraint.barrier)(lj.as_arrays(gains)) if slack is None
+                 else jax.vmap(self.constraint.barrier_of)(slack))
+            j = j * (1.0 + b)
         return j
 
     def breakdown(self, gains, weights: Weights | None = None) -> dict:
