@@ -17,8 +17,9 @@ as a compilation too) and those reads (seconds, count). Runs, in order:
 - "cold": ``LADRC_JAX_CACHE`` pointed at an empty directory;
 - "warm": the same directory again;
 - "cold, no constraints": ``--no-constraints`` with an empty directory of its own, which
-  leaves out the loop margins (the margin report, the feasibility restoration and the
-  margins in the iteration program): what the constraints add to a cold start.
+  leaves out the loop margins (their program, which the margin report, the feasibility
+  restoration and the iteration share, and the restoration): what the constraints add to
+  a cold start.
 
 "first iteration" is the time from the process start to the end of iteration 1 (the first
 ``Progress.update``); the ratios are against the cold run, measured in the same run of this

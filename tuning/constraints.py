@@ -34,6 +34,11 @@ How the constraints are enforced (an interior-point method in three parts):
    does not, so the fit's accept rule, the search baselines' screening and ``check_start``
    refuse every infeasible point. The final gains therefore satisfy every constraint on the
    tuning envelope (by the surrogates, conservatively).
+
+The margins of K designs are one compiled program (``MarginLimit.margins_program``: the
+values, the slacks and their Jacobian with respect to wc, wo, b0): the report, the
+restoration and the tuning iteration (``tuning.fit.compile_step``) read them from it, the
+last two through ``frozen_slack``, so a process compiles the margins once.
 """
 
 from __future__ import annotations
