@@ -60,7 +60,7 @@ from tuning.cache import memoised, memoised_program, row_shards
 from tuning.checkpoint import (
     remove_stale_temporaries,
 )
-from tuning.constraints import frozen_slack
+from tuning.constraints import MarginLimit, frozen_slack
 from tuning.objective import Objective, Weights
 from tuning.parameterization import (
     Parameterization,
@@ -367,8 +367,6 @@ def compile_step(objective, param, mode, limit, optimizer, shards: int = 1):
 def _margins_limit(objective):
     """The ``MarginLimit`` whose margins ``objective``'s value reads (its ``constraint``,
     with at least one constraint set), else None."""
-    from tuning.constraints import MarginLimit
-
     c = getattr(objective, "constraint", None)
     return c if isinstance(c, MarginLimit) and c.active else None
 
