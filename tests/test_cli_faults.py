@@ -232,7 +232,10 @@ def test_tune_signals_sigkill_sigterm_then_resume_equals_the_uninterrupted_run(t
     # SIGKILL twice at random points after a checkpoint, SIGTERM once: state saved, 143
     for k, sig in enumerate((signal.SIGKILL, signal.SIGKILL, signal.SIGTERM)):
         proc = _tune(out, *(["--resume"] if ck.exists() else []))
-        _wait_for(ck, proc) if k == 0 else time.sleep(0.5)
+        if k == 0:
+            _wait_for(ck, proc)
+        else:  # its first progress line: the handlers are in place (not the imports)
+            proc.stderr.readline()
         time.sleep(float(rng.uniform(0.0, 2.0)))
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=300)
