@@ -395,9 +395,8 @@ def _proposal(param, optimizer, gains: bool = True):
 
 def _trial_tree(param):
     """The output tree of ``_proposal``'s program for its arguments (the opt_state's)."""
-    gains = jax.tree_util.tree_map(lambda x: 0, tuple(param.template))
-    return lambda args: jax.tree_util.tree_structure(
-        (0, args[1], type(param.template)(*gains)))
+    gains = jax.tree_util.tree_map(lambda x: 0, param.template)
+    return lambda args: jax.tree_util.tree_structure((0, args[1], gains))
 
 
 def _accept(theta, value, grad, radius, opt_state, scale, theta_try, state_try, v, g, r,
