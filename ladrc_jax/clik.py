@@ -30,6 +30,7 @@ import numpy as np
 
 from ladrc_jax.errors import InputError
 from ladrc_jax.kinematics import forward_kinematics, inverse_kinematics, jacobian, jacobian_dot
+from ladrc_jax.limits import padded_steps
 from ladrc_jax.params import ArmParams, check_finite, check_range, check_shape
 from ladrc_jax.precision import float64
 from ladrc_jax.reference import Reference
@@ -271,11 +272,11 @@ def _clik_float64(
     """``clik_reference`` after its checks, inside the float64 context (numpy arrays)."""
     dtype = jnp.float64
     arm = jax.tree_util.tree_map(lambda f: jnp.asarray(f, dtype), arm)
-    P, V, A = (jnp.asarray(x, dtype) for x in (P, V, A))
+    P, V, A = (np.asarray(x, np.float64) for x in (P, V, A))  # indexed on the host
     n = (P.shape[0] - 1) // 2
     elbow = (1 if c2 > 0 else -1) if elbow is None else elbow
-    q0 = ik_branch(arm, P[0], elbow) if q0 is None else jnp.asarray(q0, dtype)
-    singular = abs(float(wrap_angle(q0[1]))) <= delta
+    q0 = np.asarray(ik_branch(arm, P[0], elbow) if q0 is None else q0, np.float64)
+    singular = abs(_wrap(q0[1])) <= delta
     kb = int(round(blend_time / dt)) if singular and escape == "blend" else 0
     if singular and escape == "blend" and kb < 2:
         raise InputError(
@@ -286,12 +287,14 @@ def _clik_float64(
     if kb and start_ramp > 0:  # the first sample whose plan time sigma reaches blend_time
         sigma = np.asarray(time_warp(np.arange(n + 1) * dt, start_ramp)[0])
         kb = int(np.argmax(sigma >= blend_time * (1 - 1e-12))) if sigma[-1] >= blend_time else n
-    if kb and kb < n and abs(float(wrap_angle(ik_branch(arm, P[2 * kb], elbow)[1]))) <= delta:
+    if kb and kb < n and abs(_wrap(np.asarray(ik_branch(arm, P[2 * kb], elbow))[1])) <= delta:
         raise InputError(
             f"blend_time={blend_time}: the path is still within delta={delta} rad"
             " of the singular set when the escape ends; allowed a longer"
             " blend_time or a path that leaves the singular start sooner"
         )
+    m = _padded_length(n, kb)
+    P, V, A = (np.pad(x, ((0, 2 * (m - n)), (0, 0)), mode="edge") for x in (P, V, A))
     ref = _reference(
         arm,
         P,
@@ -303,19 +306,35 @@ def _clik_float64(
         jnp.asarray(delta, dtype),
         jnp.asarray(c2, dtype),
         jnp.asarray(blend_time, dtype),
-        n,
+        m,
         kb,
         escape,
         float(ramp_time),
         start_ramp,
     )
+    ref = Reference(*(np.asarray(a)[:n] for a in ref))
     _check_band(ref, delta, kb if escape == "blend" else None)
-    return Reference(*(np.asarray(a) for a in ref))
+    return ref
+
+
+def _wrap(a):
+    """``wrap_angle`` on the host (numpy), for the checks made before and after the run."""
+    return a - 2 * np.pi * np.round(a / (2 * np.pi))
+
+
+def _padded_length(n: int, kb: int) -> int:
+    """The number of steps ``_reference`` runs for an n-sample reference: ``padded_steps(n)``,
+    so that references of nearby lengths share one compiled program. The steps past n
+    integrate the path's last sample held (edge-padded tables) and are dropped; the first n
+    samples are those of an n-step run, bit for bit, since each step depends only on the
+    steps before it. A blend that reaches the last sample (kb >= n - 1) ends the reference
+    there, and a longer run would put CLIK at its end: n itself."""
+    return n if 0 < kb and kb >= n - 1 else padded_steps(n)
 
 
 def _check_band(ref: Reference, delta: float, kb: int | None) -> None:
     """After the escape the reference stays out of the singular band and is finite."""
-    th = np.abs(np.asarray(wrap_angle(ref.q[:, 1])))
+    th = np.abs(_wrap(np.asarray(ref.q[:, 1])))
     if kb is None:  # the paper's escape: the first exit from the band ends it
         outside = np.flatnonzero(th > delta)
         kb = int(outside[0]) if outside.size else th.size

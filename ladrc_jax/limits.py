@@ -52,6 +52,20 @@ def steps_for(duration: float, dt: float) -> int:
     return int(round(n)) + 1
 
 
+PADDED_STEP = 65_536  # beyond this many steps, a padded length is a multiple of it
+
+
+def padded_steps(n: int) -> int:
+    """The length a host-side path program (reference tables, CLIK) runs for n steps, so
+    that paths of nearby lengths share one compiled program: n rounded up to a power of two
+    (at least 64), or above ``PADDED_STEP`` to a multiple of it (at most that many steps
+    more). The caller keeps the first n samples; the programs that use it are causal or
+    elementwise, so those samples do not depend on the padding."""
+    if n > PADDED_STEP:
+        return -(-n // PADDED_STEP) * PADDED_STEP
+    return max(64, 1 << (n - 1).bit_length())
+
+
 def check_points(n_points: float, what: str = "sweep") -> int:
     """``n_points`` as an int; ``InputError`` above ``MAX_POINTS`` or the memory limit."""
     if not n_points <= MAX_POINTS:

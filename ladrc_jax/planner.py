@@ -32,7 +32,7 @@ from ladrc_jax.clik import (
     wrap_angle,
 )
 from ladrc_jax.errors import InputError
-from ladrc_jax.limits import steps_for
+from ladrc_jax.limits import padded_steps, steps_for
 from ladrc_jax.params import ArmParams, check_arm, check_finite, check_range, check_shape
 from ladrc_jax.precision import float64
 from ladrc_jax.reference import Reference, check_reference
@@ -308,7 +308,8 @@ def _plan_reference(arm, dt, plan, alpha, delta, c2, margin, blend_time, ramp_ti
     coef, t0, t1 = _segment_tables(arm, plan)
     with float64():  # the path tables too: t = j dt / 2 in float32 is off by ~1e-7 s
         path = tuple(jnp.asarray(a, dtype=jnp.float64) for a in (coef, t0, t1))
-        P, V, A = (np.asarray(x) for x in _octagon_tables(*path, n, dt, float(plan.start_ramp)))
+        tables = _octagon_tables(*path, padded_steps(n), dt, float(plan.start_ramp))
+        P, V, A = (np.asarray(x)[: 2 * n + 1] for x in tables)
     return clik_reference(
         arm,
         dt,

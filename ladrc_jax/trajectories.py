@@ -29,6 +29,7 @@ import numpy as np
 from ladrc_jax.clik import clik_reference
 from ladrc_jax.errors import InputError
 from ladrc_jax.kinematics import forward_kinematics, jacobian, jacobian_dot
+from ladrc_jax.limits import padded_steps
 from ladrc_jax.params import ArmParams, check_arm, check_range
 from ladrc_jax.planner import cartesian_path, path_tables, quintic_coefficients
 from ladrc_jax.reference import Reference
@@ -156,7 +157,9 @@ def _clik_of(arm, dt, duration, tables, fn, clik):
     n = int(round((duration + warp_lag(ramp)) / dt)) + 1
     dtype = jnp.result_type(float)
     tables = tuple(jnp.asarray(a, dtype) for a in tables)
-    P, V, A = path_tables(lambda t: fn(t, *tables), n, dt, ramp)
+    # nearby lengths share the tables' programs; the first 2 n + 1 half steps are kept
+    half_steps = path_tables(lambda t: fn(t, *tables), padded_steps(n), dt, ramp)
+    P, V, A = (np.asarray(x)[: 2 * n + 1] for x in half_steps)
     return clik_reference(arm, dt, P, V, A, **{**CLIK_DEFAULTS, **clik})
 
 

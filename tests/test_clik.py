@@ -3,7 +3,7 @@ kinematics, finite differences of the reference and the paper's escape rates."""
 
 import numpy as np
 import pytest
-from helpers import SHORT_PLAN, octagon_at_rest, octagon_moving_start
+from helpers import SHORT_PLAN, TINY_PLAN, octagon_at_rest, octagon_moving_start
 
 import ladrc_jax as lj
 
@@ -121,3 +121,36 @@ def test_ramped_escape_starts_at_rest():
     np.testing.assert_allclose(np.gradient(qd, dt, axis=0)[1:-1], qdd[1:-1], atol=0.1)
     err = np.linalg.norm(np.asarray(lj.forward_kinematics(ARM, r.q) - r.x), axis=1)
     assert err[750:].max() < 1e-7
+
+
+@pytest.mark.parametrize("start_ramp", [0.0, 0.2])
+def test_references_of_nearby_lengths_share_one_program_and_keep_their_samples(
+    start_ramp, monkeypatch
+):
+    """Two plan lengths in one power-of-two bucket compile the path tables and
+    ``_reference`` once each, and each reference is bit for bit the one of a run of exactly
+    its own length (the steps past n are dropped; every step depends only on the ones
+    before)."""
+    plans = [TINY_PLAN._replace(start_ramp=start_ramp, hold_time=h) for h in (0.0, 0.02)]
+    programs = (lj.clik._reference, lj.planner._octagon_tables)
+    before = [f._cache_size() for f in programs]
+    padded = [lj.octagon_reference(ARM, dt=1e-3, plan=p) for p in plans]
+    assert all(f._cache_size() - b <= 1 for f, b in zip(programs, before, strict=True))
+    n = [r.t.shape[0] for r in padded]
+    assert n[0] < n[1] and lj.clik._padded_length(n[0], 0) == lj.clik._padded_length(n[1], 0)
+    monkeypatch.setattr(lj.clik, "_padded_length", lambda n, kb: n)
+    monkeypatch.setattr(lj.planner, "padded_steps", lambda n: n)
+    for p, got in zip(plans, padded, strict=True):
+        want = lj.octagon_reference(ARM, dt=1e-3, plan=p)
+        assert got.t.shape == want.t.shape
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_a_blend_to_the_last_sample_is_not_padded():
+    """A blend reaching the reference's last sample ends it there (no CLIK after): run at
+    its own length."""
+    assert lj.clik._padded_length(100, 99) == 100
+    assert lj.clik._padded_length(100, 98) == 128
+    assert lj.clik._padded_length(100, 0) == 128
+    assert lj.clik._padded_length(10, 0) == 64

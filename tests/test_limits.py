@@ -15,6 +15,18 @@ def test_steps_count_samples_and_refuse_overflowing_requests():
             limits.steps_for(dur, dt)
 
 
+@pytest.mark.parametrize("n", [1, 63, 64, 65, 1000, 1025, 9626, 65_536, 65_537, 20_000_000])
+def test_padded_steps_cover_n_in_few_lengths(n):
+    """At least n; a power of two up to PADDED_STEP (so at most 2 n), a multiple of it above
+    (at most PADDED_STEP - 1 steps more)."""
+    m = limits.padded_steps(n)
+    assert m >= n and m >= 64
+    if n <= limits.PADDED_STEP:
+        assert m & (m - 1) == 0 and (m == 64 or m < 2 * n)
+    else:
+        assert m % limits.PADDED_STEP == 0 and m - n < limits.PADDED_STEP
+
+
 def test_points_and_memory_limits(monkeypatch):
     assert limits.check_points(4096) == 4096
     with pytest.raises(lj.InputError, match="1e\\+08 points are not allowed"):

@@ -39,6 +39,19 @@ def test_waypoint_holds_and_a_regular_start():
     np.testing.assert_allclose(r.q[0], lj.inverse_kinematics(ARM, np.array(start), 1), atol=1e-12)
 
 
+def test_circles_of_nearby_lengths_keep_their_own_samples(monkeypatch):
+    """The path tables run over a padded length (``limits.padded_steps``) and are cut back:
+    each reference is bit for bit the one computed at exactly its own length."""
+    plans = [lj.CirclePlan(turns=0.5, approach_time=0.5, hold_time=h) for h in (0.0, 0.05)]
+    padded = [lj.circle_reference(ARM, DT, p, start_ramp=0.2) for p in plans]
+    monkeypatch.setattr(lj.trajectories, "padded_steps", lambda n: n)
+    for p, got in zip(plans, padded, strict=True):
+        want = lj.circle_reference(ARM, DT, p, start_ramp=0.2)
+        assert got.t.shape == want.t.shape
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_circle_is_round_and_timed():
     plan = lj.CirclePlan(
         radius=0.08, period=2.0, turns=1.5, approach_time=1.0, hold_time=0.2, direction=-1
