@@ -2,6 +2,7 @@
 and the limits as arguments of the programs (other limits, the same programs)."""
 
 import dataclasses
+import importlib
 
 import jax
 import numpy as np
@@ -103,12 +104,29 @@ def test_every_accepted_iterate_is_feasible(setup):
     assert np.all(np.isfinite(h.objective))
 
 
-def test_impossible_constraints_name_the_constraint_and_the_best_value():
+def test_impossible_constraints_name_the_constraint_and_the_best_value(monkeypatch):
+    """PM >= 89 deg is out of reach: the restoration's least violation levels off (108.5
+    from step 100 on) and it gives up after 125 of its 300 steps, naming the constraint."""
+    fit_module = importlib.import_module("tuning.fit")  # (tuning.fit is also the function)
     obj = make_objective(lj.ArmParams(), ("nominal",), plan=PLAN,
                          config=ObjectiveConfig(loop=lj.LoopOptions(integrator="euler")),
                          constraints=Constraints(min_phase_margin_deg=89.0))
+    chunks = []
+    real_fit = fit_module.fit
+    monkeypatch.setattr(fit_module, "fit", lambda *a, **k: chunks.append(1) or real_fit(*a, **k))
     with pytest.raises(ConstraintError, match=r"min_phase_margin_deg=89.0 .*best value"):
-        restore(parameterization(LAD), obj.constraint, LAD, steps=30)
+        restore(parameterization(LAD), obj.constraint, LAD)
+    assert 4 <= len(chunks) <= 6
+
+
+def test_the_restoration_stops_where_two_chunks_gained_under_one_percent():
+    from tuning.constraints import _plateau
+
+    inf = float("inf")
+    assert not _plateau([inf, 10.0, 9.95])  # too early to tell
+    assert not _plateau([inf, 10.0, 5.0, 4.99])  # halved over the last two chunks
+    assert _plateau([inf, 10.0, 9.95, 9.95])
+    assert not _plateau([inf, 10.0, 9.95, 9.85])  # 1.5 % over two chunks: still going
 
 
 def test_constraints_validate_their_fields():

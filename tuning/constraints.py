@@ -70,6 +70,8 @@ TAU = {"phase_margin_deg": 0.5, "ms": 0.01, "gain_margin_up_db": 0.1,
        "gain_margin_down_db": 0.1, "noise_to_torque": None}  # None: 1 % of the limit
 _CAP = {"phase_margin_deg": 180.0, "gain_margin_up_db": 60.0, "gain_margin_down_db": 60.0}
 _RESTORE_CHUNK = 25  # restoration steps between feasibility checks
+# the restoration gives up when two chunks lowered the least violation by under this fraction
+_RESTORE_PLATEAU = 0.01
 RESTORE_TARGET = 0.5  # slack the feasibility restoration aims for (2.5 deg, 0.1 in Ms)
 
 
@@ -424,13 +426,21 @@ class _Violation:
         return self.limit.violation(gains) if slack is None else violation_of(slack)
 
 
+def _plateau(bests: list) -> bool:
+    """The restoration's least violation after each chunk (``bests``, inf first) has stalled:
+    the last two chunks lowered it by less than ``_RESTORE_PLATEAU`` of its value."""
+    return len(bests) > 3 and bests[-1] >= (1 - _RESTORE_PLATEAU) * bests[-3]
+
+
 def restore(param, limit: MarginLimit, gains, steps: int = 300, lr: float = 0.05):
     """Move ``gains`` into the feasible set of ``limit`` (margins only, no rollouts).
 
     Minimises ``limit.violation`` with ``tuning.fit`` (Adam at a constant step in the
     parameterisation's coordinates, box projection, steps that lose stability rejected) and
     returns the first iterate that ``limit`` accepts. Raises ``ConstraintError`` (naming
-    the constraint and the best value reached) when none is found.
+    the constraint and the best value reached) when none is found in ``steps`` steps, or
+    sooner once the least violation has stalled (``_plateau``: under 1 % lower over the last
+    50 steps; a constraint out of reach levels off within about 100 steps).
     """
     from tuning.fit import default_optimizer, fit
 
@@ -440,15 +450,18 @@ def restore(param, limit: MarginLimit, gains, steps: int = 300, lr: float = 0.05
     if param.kind != "ladrc":
         stab = None
     obj = _Violation(limit)
-    g, best, best_v = gains, gains, np.inf
+    g, best, bests = gains, gains, [np.inf]  # bests: the least violation after each chunk
     for _ in range(max(1, -(-int(steps) // _RESTORE_CHUNK))):  # stop at the first feasible
         hist = fit(obj, g, default_optimizer(lr, patience=None), _RESTORE_CHUNK, param=param,
                    mode="forward", limit=stab, rollouts_per_grad=0.0, on_unstable="refuse")
         for i in range(1, hist.iterations + 1):
             if hist.accepted[i] and limit.report(hist.at(i)).feasible:
                 return hist.at(i)
-        if hist.best_objective < best_v:
-            best, best_v = hist.best_gains, hist.best_objective
+        if hist.best_objective < bests[-1]:
+            best = hist.best_gains
+        bests.append(min(bests[-1], hist.best_objective))
+        if _plateau(bests):
+            break
         g = hist.final_gains
     raise ConstraintError("no design within the bounds was found that meets the loop"
                           f" constraints: {describe_failure(limit, best)}")
