@@ -58,7 +58,7 @@ PADDED_STEP = 65_536  # beyond this many steps, a padded length is a multiple of
 def padded_steps(n: int) -> int:
     """The length a host-side path program (reference tables, CLIK) runs for n steps, so
     that paths of nearby lengths share one compiled program: n rounded up to a power of two
-    (at least 64), or above ``PADDED_STEP`` to a multiple of it (at most that many steps
+    (at least 64), or above ``PADDED_STEP`` to a multiple of it (fewer than that many steps
     more). The caller keeps the first n samples; the programs that use it are causal or
     elementwise, so those samples do not depend on the padding."""
     if n > PADDED_STEP:
