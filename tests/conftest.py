@@ -67,3 +67,14 @@ def values_dir(tmp_path):
         vc.disable_value_cache()
     else:
         vc.enable_value_cache(before)
+
+
+@pytest.fixture
+def no_value_cache():
+    """The value cache off for one test (a command line run earlier in the process may have
+    turned it on), so that a result is computed, not read; the setting before is restored."""
+    before = vc.value_cache_dir()
+    vc.disable_value_cache()
+    yield
+    if before is not None:
+        vc.enable_value_cache(before)

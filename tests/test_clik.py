@@ -125,7 +125,7 @@ def test_ramped_escape_starts_at_rest():
 
 @pytest.mark.parametrize("start_ramp", [0.0, 0.2])
 def test_references_of_nearby_lengths_share_one_program_and_keep_their_samples(
-    start_ramp, monkeypatch
+    start_ramp, monkeypatch, no_value_cache
 ):
     """Two plan lengths in one power-of-two bucket compile the path tables and
     ``_reference`` once each, and each reference is bit for bit the one of a run of exactly
