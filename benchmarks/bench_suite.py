@@ -13,7 +13,9 @@ persistent compilation cache's writes and reads; the test files and the program 
 with the most seconds. With ``--root OTHER`` the suite of OTHER (its tests, its code first on
 ``sys.path``, this environment's packages) runs first and each figure is printed beside
 it with the ratio, since the shared machine's speed drifts by 15-30 % within an hour:
-compare within one run. ``--out FILE`` writes the figures as JSON.
+compare within one run. ``--out FILE`` writes the figures as JSON; ``--file-seconds FILE``
+writes this tree's seconds per test file, the table the suite's workers order the files by
+(``tests/file_seconds.json``, ``tests/file_order.py``).
 """
 
 from __future__ import annotations
@@ -81,6 +83,11 @@ def summarise(records: dict, wall: float, stdout: str) -> dict:
             "programs": dict(sorted(programs.items(), key=lambda kv: -kv[1][0]))}
 
 
+def file_seconds_table(run: dict) -> dict[str, float]:
+    """{test file: seconds} of one run, longest first, to 0.01 s (``tests/file_order.py``)."""
+    return {f: round(s, 2) for f, s in sorted(run["files"].items(), key=lambda kv: -kv[1])}
+
+
 def print_figures(runs: dict, top: int) -> None:
     names = list(runs)
     head = "".join(f"{n:>16}" for n in names) + ("       ratio" if len(names) == 2 else "")
@@ -110,6 +117,9 @@ def main(argv=None) -> int:
     ap.add_argument("--root", type=Path, help="another checkout, run first as the baseline")
     ap.add_argument("--top", type=int, default=12, help="rows of the file and program lists")
     ap.add_argument("--out", type=Path, help="write the figures as JSON to this file")
+    ap.add_argument("--file-seconds", type=Path, metavar="FILE",
+                    help="write this tree's seconds per test file as JSON (the order of"
+                         " the suite's files: tests/file_seconds.json)")
     args = ap.parse_args(own)
     if args.root and not (args.root / "tests").is_dir():
         ap.error(f"--root {args.root}: no tests/ directory there; allowed a checkout of this"
@@ -124,6 +134,12 @@ def main(argv=None) -> int:
 
         atomic_write(args.out, lambda f: json.dump(runs, f, indent=1))
         print(f"wrote {args.out}")
+    if args.file_seconds:
+        from ladrc_jax.io import atomic_write
+
+        table = file_seconds_table(runs["this tree"])
+        atomic_write(args.file_seconds, lambda f: f.write(json.dumps(table, indent=1) + "\n"))
+        print(f"wrote {args.file_seconds}")
     return 0
 
 

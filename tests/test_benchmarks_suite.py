@@ -89,3 +89,10 @@ def test_a_root_without_tests_is_refused_naming_it(tmp_path, capsys):
         bs.main(["--root", str(tmp_path)])
     assert e.value.code == 2
     assert f"--root {tmp_path}: no tests/ directory" in capsys.readouterr().err
+
+
+def test_file_seconds_table_is_longest_first_and_rounded():
+    run = {"files": {"tests/test_a.py": 1.234, "tests/test_b.py": 7.0, "tests/test_c.py": 3.456}}
+    table = bs.file_seconds_table(run)
+    assert list(table.items()) == [("tests/test_b.py", 7.0), ("tests/test_c.py", 3.46),
+                                   ("tests/test_a.py", 1.23)]
