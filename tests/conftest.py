@@ -13,6 +13,7 @@ import sys
 import tempfile
 
 import pytest
+from file_order import file_seconds, longest_files_first
 
 
 # the suite is mostly compilation (a fresh cache per session), so it compiles fast rather
@@ -50,6 +51,13 @@ _CACHE = os.environ[CACHE_ENV] if _WORKER else tempfile.mkdtemp(prefix="ladrc_ja
 os.environ[CACHE_ENV] = _CACHE
 os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
 enable_compilation_cache(_CACHE)
+
+
+def pytest_collection_modifyitems(config, items):
+    """In a pytest-xdist worker, the test files longest first (``file_order.py``), so that
+    both workers finish together; every worker collects the same order."""
+    if hasattr(config, "workerinput"):
+        longest_files_first(items, file_seconds())
 
 
 def pytest_unconfigure(config):
