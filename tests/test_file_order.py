@@ -2,12 +2,18 @@
 
 import json
 import os
+import shlex
 import subprocess
 import sys
 from pathlib import Path
 from types import SimpleNamespace
 
 import file_order as fo
+
+try:
+    import tomllib
+except ImportError:  # Python 3.10
+    import tomli as tomllib
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -55,6 +61,14 @@ def test_a_missing_table_orders_nothing(tmp_path):
     assert fo.file_of("tests/test_x.py::test_y[a::b]") == "tests/test_x.py"
 
 
+def _project_options(workers: int) -> list[str]:
+    """pyproject.toml's pytest options, with ``workers`` pytest-xdist workers."""
+    config = tomllib.loads((REPO / "pyproject.toml").read_text())
+    opts = shlex.split(config["tool"]["pytest"]["ini_options"]["addopts"])
+    opts[opts.index("-n") + 1] = str(workers)
+    return opts
+
+
 def test_a_worker_runs_the_files_in_the_tables_order(tmp_path):
     """The project's xdist options take the collection order as it is: pytest-xdist's own
     reorder (most tests first) would run b, c, a, alphabetical order a, b, c."""
@@ -64,9 +78,8 @@ def test_a_worker_runs_the_files_in_the_tables_order(tmp_path):
     (tmp_path / "seconds.json").write_text(json.dumps({"test_c.py": 5.0, "test_a.py": 3.0}))
     log = tmp_path / "order.log"
     env = dict(os.environ, ORDER_LOG=str(log))
-    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "1",
-           "--dist", "loadfile", "--no-loadscope-reorder", "-c", os.devnull,
-           "--rootdir", str(tmp_path), str(tmp_path)]
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *_project_options(1),
+           "-c", os.devnull, "--rootdir", str(tmp_path), str(tmp_path)]
     p = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)
     assert p.returncode == 0, p.stdout + p.stderr
     files = [line.split()[0] for line in log.read_text().splitlines()]
