@@ -11,6 +11,12 @@ that ``jax.jit`` would do), writes the file and calls that. Both ways run the sa
 exported program, so a run reads the same numbers whether its program was traced in this
 process or an earlier one.
 
+Loading ahead. ``call.prefetch(*args)`` (arrays or ``jax.ShapeDtypeStruct`` s) compiles, or
+reads from the compilation cache, the program for those shapes before any call, and the
+first call then finds it compiled; ``load_ahead([(call, args), ...])`` does that for several
+programs at once in threads, since reading and deserialising an executable runs outside
+Python's lock (the tuning iteration's three programs: ``tuning.fit.compile_step``).
+
 The digest covers the value of ``inputs`` (which must determine what ``fn`` computes: the
 objective, the parameterisation, the optimiser's settings), the arguments' tree, shapes and
 dtypes, the backend, and what ``ladrc_jax.value_cache`` digests (package sources, JAX
@@ -36,6 +42,7 @@ function); the leading axis of every argument must divide by d.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import jax
@@ -43,7 +50,7 @@ import jax
 from ladrc_jax.io import atomic_write
 from ladrc_jax.value_cache import file_key, value_cache_dir
 
-__all__ = ["cached_jit", "LEAF", "SHARD_AXIS"]
+__all__ = ["cached_jit", "load_ahead", "LEAF", "SHARD_AXIS"]
 
 SUFFIX = ".jaxexport"
 LEAF = jax.tree_util.tree_structure(0)  # the output tree of a function returning one array
@@ -77,7 +84,7 @@ def cached_jit(tag: str, inputs, fn: Callable, out_tree, shards: int = 1,
     jitted: dict = {}  # number of positional arguments -> jax.jit of fn
     programs: dict = {}
 
-    def call(*args):
+    def entry(args):
         leaves, tree = jax.tree_util.tree_flatten(args)
         whole = len(jax.tree_util.tree_leaves(args[0])) if takes_arguments else 0
         _check_divides(leaves[whole:], shards)
@@ -86,7 +93,10 @@ def cached_jit(tag: str, inputs, fn: Callable, out_tree, shards: int = 1,
         if sig not in programs:
             programs[sig] = _program(tag, inputs, fn, out_tree, args, sig, mesh,
                                      takes_arguments, whole)
-        program = programs[sig]
+        return leaves, programs[sig]
+
+    def call(*args):
+        leaves, program = entry(args)
         if program is None:
             if len(args) not in jitted:
                 jitted[len(args)] = (jax.jit(fn) if mesh is None else _jit_over(
@@ -94,7 +104,34 @@ def cached_jit(tag: str, inputs, fn: Callable, out_tree, shards: int = 1,
             return jitted[len(args)](*args)
         return jax.tree_util.tree_unflatten(out_tree(args), program(*leaves))
 
+    def prefetch(*args):
+        """Compile (or read from the compilation cache) the program for arguments of these
+        shapes and dtypes (arrays or ``jax.ShapeDtypeStruct``) now, so that the first call
+        finds it compiled (a jit with its placement given keeps what ``lower().compile()``
+        made); ``load_ahead`` runs several at once. Nothing for a program kept as
+        ``jax.jit(fn)`` or one over several devices."""
+        leaves, program = entry(args)
+        if program is not None and mesh is None:
+            program.lower(*leaves).compile()
+
+    call.prefetch = prefetch
     return call
+
+
+def load_ahead(calls) -> None:
+    """``prefetch`` each ``(call, args)`` of ``calls`` (``cached_jit`` calls; others are
+    skipped), all at once in threads: reading and deserialising a compiled program from the
+    compilation cache runs outside Python's lock, so the programs of a step load side by side
+    (0.5-0.9 s one after another for the tuning iteration's three) and each one's reading
+    overlaps the others' lowering. Returns when all are loaded; an error of one is raised."""
+    calls = [(c, a) for c, a in calls if hasattr(c, "prefetch")]
+    if len(calls) < 2:
+        for c, a in calls:
+            c.prefetch(*a)
+        return
+    with ThreadPoolExecutor(len(calls)) as pool:
+        for done in [pool.submit(c.prefetch, *a) for c, a in calls]:
+            done.result()
 
 
 def _mesh(shards: int):

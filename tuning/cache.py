@@ -52,7 +52,8 @@ def memoised_program(tag: str, inputs: Any, make_fn: Callable[[], Callable], out
 
     The ``ladrc_jax.program_args.Argument`` s in ``inputs`` are the program's arguments
     instead (every device gets all of them): it is compiled once for every value of them,
-    and the returned call passes this ``inputs``' values."""
+    and the returned call passes this ``inputs``' values. Either way the call has
+    ``cached_jit``'s ``prefetch``."""
     args: list = []
     key, alive = digest((tag, inputs, shards), args)  # without Arguments: the value digest
     if not args:
@@ -61,7 +62,12 @@ def memoised_program(tag: str, inputs: Any, make_fn: Callable[[], Callable], out
     program = _memo(key, alive, lambda: _taking_arguments(
         tag, inputs, make_fn(), out_tree, list(args), shards))
     values = tuple(a.get() for a in args)
-    return lambda *xs: program(values, *xs)
+
+    def call(*xs):
+        return program(values, *xs)
+
+    call.prefetch = lambda *xs: program.prefetch(values, *xs)
+    return call
 
 
 def _taking_arguments(tag, inputs, fn, out_tree, args, shards):

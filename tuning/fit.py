@@ -56,6 +56,7 @@ import optax
 
 from ladrc_jax.errors import InputError
 from ladrc_jax.program_args import Argument
+from ladrc_jax.program_cache import load_ahead
 from tuning.cache import memoised, memoised_program, row_shards
 from tuning.checkpoint import (
     remove_stale_temporaries,
@@ -340,8 +341,10 @@ def compile_step(objective, param, mode, limit, optimizer, shards: int = 1):
     ``tuning.constraints.MarginLimit``) is iterated in three programs: the trial point, its
     margins (``MarginLimit.margins_program``, the program the margin report and the
     feasibility restoration use, so a process compiles the margins once) and the rest of
-    the iteration, whose barrier and feasibility index read those margins (``frozen_slack``).
-    Otherwise the iteration is one program.
+    the iteration, whose barrier and feasibility index read those margins (``frozen_slack``);
+    ``step.prefetch(*args)`` (arguments as the step's) then loads the three side by side
+    (``ladrc_jax.program_cache.load_ahead``) before a first call. Otherwise the iteration is
+    one program.
     """
     margins = _margins_limit(objective)
     inputs = (objective, param, mode, limit, _optimizer_value(optimizer))
@@ -361,6 +364,15 @@ def compile_step(objective, param, mode, limit, optimizer, shards: int = 1):
         theta_try, state_try, gains_try = propose(grad, opt_state, theta, value, scale)
         return rest(theta, value, grad, radius, opt_state, scale, w, theta_try, state_try,
                     at(gains_try))
+
+    def prefetch(theta, value, grad, radius, opt_state, scale, w):
+        trial = (grad, opt_state, theta, value, scale)
+        theta_try, state_try, gains_try = jax.eval_shape(propose, *trial)
+        m = jax.eval_shape(at, gains_try)
+        load_ahead([(rest, (theta, value, grad, radius, opt_state, scale, w, theta_try,
+                            state_try, m)), (at, (gains_try,)), (propose, trial)])
+
+    step.prefetch = prefetch  # the three programs loaded side by side before the first call
     return step
 
 
@@ -588,8 +600,10 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
     else:
         stage(f"compiling the {mode} gradient" + (f" ({shards} devices)" if shards > 1 else ""))
         zero = np.zeros(k, dtype)
-        s0 = evaluated if evaluated is not None else step(
-            theta0, zero, np.zeros_like(theta0), zero, opt_template, zero, w)
+        start = (theta0, zero, np.zeros_like(theta0), zero, opt_template, zero, w)
+        if evaluated is None and hasattr(step, "prefetch"):
+            step.prefetch(*start)
+        s0 = evaluated if evaluated is not None else step(*start)
         if not bool(np.all(np.asarray(s0.ok))):
             raise InputError(
                 f"the objective or its gradient is not finite at the start (objective"

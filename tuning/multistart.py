@@ -145,10 +145,13 @@ def finite_starts(objective, param, thetas, weights, optimizer, mode, limit):
     th = np.array(thetas, float)
     moved = np.zeros(len(th), bool)
     dtype = jnp.result_type(float)
-    for _ in range(_HALVINGS):
+    for i in range(_HALVINGS):
         t = jnp.asarray(th, dtype)
         z = jnp.zeros(len(th), dtype)
-        out = step(t, z, jnp.zeros_like(t), z, jax.vmap(optimizer.init)(t), z, weights)
+        args = (t, z, jnp.zeros_like(t), z, jax.vmap(optimizer.init)(t), z, weights)
+        if i == 0 and hasattr(step, "prefetch"):  # its programs loaded side by side
+            step.prefetch(*args)
+        out = step(*args)
         bad = ~np.asarray(out.ok)
         if not bad.any() or bad[0]:  # start 0 refused: the run reports it
             return th, moved, out
