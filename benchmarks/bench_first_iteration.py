@@ -6,6 +6,7 @@ compile events:
     python benchmarks/bench_first_iteration.py                # cold, warm, cold unconstrained
     python benchmarks/bench_first_iteration.py --out F.json   # + the figures as JSON
     python benchmarks/bench_first_iteration.py -- --mode forward   # more `tune` arguments
+    python benchmarks/bench_first_iteration.py --root OTHER --warm-repeats 8   # A/B, warm
 
 Each run is a fresh `ladrc-jax tune --iterations 1 --baseline none` process (float32, the
 default objective and loop constraints, plus the arguments after ``--``) that records, up to
@@ -24,6 +25,13 @@ as a compilation too) and those reads (seconds, count). Runs, in order:
 "first iteration" is the time from the process start to the end of iteration 1 (the first
 ``Progress.update``); the ratios are against the cold run, measured in the same run of this
 script (the shared machine's speed drifts, so compare within one run).
+
+``--warm-repeats N`` runs the warm case N times (a warm start varies by 0.3 s from one
+process to the next, mostly in the imports) and prints the medians of its first iteration
+and of its stages. ``--root OTHER`` (another checkout of this repository) also runs OTHER's
+code (its own benchmark script as the worker, OTHER first on ``PYTHONPATH``) cold in a cache
+of its own and then warm, alternating with this tree's warm runs, and prints both medians
+side by side with their ratio.
 """
 
 from __future__ import annotations
@@ -140,12 +148,18 @@ def worker(argv: list[str], out: Path) -> int:
     return rc
 
 
-def run(cache: Path, extra: list[str], work: Path, label: str) -> dict:
-    """One recorded `tune` process with ``cache`` as its cache directory; its record."""
+def run(cache: Path, extra: list[str], work: Path, label: str, root: Path | None = None) -> dict:
+    """One recorded `tune` process with ``cache`` as its cache directory (``root``: the code
+    and worker of that checkout); its record."""
     out, rec = work / f"out-{label}", work / f"{label}.json"
     env = {**os.environ, "JAX_ENABLE_X64": "0", "LADRC_JAX_CACHE": str(cache)}
     env.pop("LADRC_JAX_QUICK", None)
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", str(rec), "--",
+    script = Path(__file__).resolve()
+    if root is not None:
+        script = Path(root).resolve() / "benchmarks" / script.name
+        env["PYTHONPATH"] = os.pathsep.join(
+            [str(Path(root).resolve()), *filter(None, [os.environ.get("PYTHONPATH")])])
+    cmd = [sys.executable, str(script), "--worker", str(rec), "--",
            *TUNE, "--out", str(out), *extra]
     p = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                        text=True)
@@ -168,6 +182,52 @@ def print_run(label: str, rows: list[dict]) -> None:
               f" {r['longest_s']:6.2f} | {_cell(r['cache read'])}")
 
 
+def warm_runs(args, extra: list[str], work: Path, first: dict) -> dict:
+    """``--warm-repeats`` warm runs of this tree (the first one already made: ``first``) and,
+    with ``--root``, as many of OTHER's after a cold one of its own, alternating; for each
+    tree its runs' first iterations and stage seconds and their medians."""
+    trees = {"this tree": (None, "a")}
+    if args.root is not None:
+        trees["other"] = (args.root, "c")
+        run(work / "cache-c", extra, work, "other-cold", args.root)
+    runs = {name: [] for name in trees}
+    runs["this tree"].append(first)
+    for i in range(args.warm_repeats):
+        for name, (root, cache) in trees.items():
+            if name == "this tree" and i == 0:
+                continue
+            rec = run(work / f"cache-{cache}", extra, work, f"{name[:5]}-warm{i}", root)
+            runs[name].append({"first_iteration_s": rec["first_iteration_s"],
+                               "stages": summarise(rec)})
+    return {name: {"first_iteration_s": [r["first_iteration_s"] for r in rs],
+                   "medians": medians(rs)} for name, rs in runs.items()}
+
+
+def medians(runs: list[dict]) -> dict:
+    """{"first iteration" or stage name: median seconds} over ``runs`` (a stage counted in
+    the runs that entered it)."""
+    import numpy as np  # not before the worker's clock starts
+
+    out = {"first iteration": float(np.median([r["first_iteration_s"] for r in runs]))}
+    names = dict.fromkeys(row["stage"] for r in runs for row in r["stages"])
+    for name in names:
+        out[name] = float(np.median([row["seconds"] for r in runs for row in r["stages"]
+                                     if row["stage"] == name]))
+    return out
+
+
+def print_warm(warm: dict) -> None:
+    n = len(warm["this tree"]["first_iteration_s"])
+    names = list(warm)
+    print(f"\nwarm, medians of {n} runs (s): " + ", ".join(names)
+          + (" and the ratio this / other" if len(names) == 2 else ""))
+    for key, v in warm["this tree"]["medians"].items():
+        cells = [f"{warm[name]['medians'].get(key, float('nan')):7.3f}" for name in names]
+        if len(names) == 2:
+            cells.append(f"{v / warm['other']['medians'].get(key, float('nan')):7.3f}")
+        print(f"  {key[:48]:48} " + " ".join(cells))
+
+
 def parse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     """(this script's options, the `tune` arguments after ``--``)."""
     own, extra = argv, []
@@ -176,6 +236,10 @@ def parse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
         own, extra = argv[:i], argv[i + 1:]
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, help="write the figures as JSON to this file")
+    ap.add_argument("--warm-repeats", type=int, default=1, metavar="N",
+                    help="warm runs (medians printed; default 1)")
+    ap.add_argument("--root", type=Path, metavar="OTHER",
+                    help="another checkout: its cold and warm runs too, warm ones alternating")
     ap.add_argument("--worker", type=Path, help=argparse.SUPPRESS)
     return ap.parse_args(own), extra
 
@@ -184,6 +248,10 @@ def main(argv=None) -> int:
     args, extra = parse(sys.argv[1:] if argv is None else list(argv))
     if args.worker:
         return worker(extra, args.worker)
+    if args.warm_repeats < 1:
+        raise SystemExit(f"--warm-repeats {args.warm_repeats}: expected 1 or more")
+    if args.root is not None and not (args.root / "benchmarks" / Path(__file__).name).is_file():
+        raise SystemExit(f"--root {args.root}: no benchmarks/{Path(__file__).name} there")
     figures = {}
     with tempfile.TemporaryDirectory(prefix="bench_first_iteration_") as tmp:
         work = Path(tmp)
@@ -192,11 +260,16 @@ def main(argv=None) -> int:
             figures[label] = {"first_iteration_s": rec["first_iteration_s"],
                               "stages": summarise(rec)}
             print_run(label, figures[label]["stages"])
+        if args.warm_repeats > 1 or args.root is not None:
+            figures["warm runs"] = warm_runs(args, extra, work, figures["warm"])
     cold = figures["cold"]["first_iteration_s"]
     print("\nfirst iteration (s from the process start):")
-    for label, f in figures.items():
+    for label in (label for label, _, _ in RUNS):
+        f = figures[label]
         print(f"  {label:24} {f['first_iteration_s']:7.2f}   ratio to cold"
               f" {f['first_iteration_s'] / cold:6.3f}")
+    if "warm runs" in figures:
+        print_warm(figures["warm runs"])
     if args.out:
         from ladrc_jax.io import atomic_write
 

@@ -77,7 +77,7 @@ def test_worker_writes_its_record_when_the_command_fails(tmp_path, capsys):
 def test_the_arguments_after_the_separator_reach_every_run(monkeypatch, tmp_path, capsys):
     seen = []
 
-    def fake_run(cache, extra, work, label):
+    def fake_run(cache, extra, work, label, root=None):
         seen.append((cache.name, extra))
         t = 1.0 + len(seen)
         return {"stages": [["iterating", 0.5]], "events": [], "first_iteration_s": t}
@@ -90,3 +90,39 @@ def test_the_arguments_after_the_separator_reach_every_run(monkeypatch, tmp_path
     assert list(figures) == ["cold", "warm", "cold, no constraints"]
     assert figures["warm"]["first_iteration_s"] == 3.0
     assert "ratio to cold  1.500" in capsys.readouterr().out
+
+
+def test_warm_repeats_alternate_with_the_other_tree_and_print_medians(monkeypatch, tmp_path,
+                                                                      capsys):
+    """``--root OTHER --warm-repeats 3``: OTHER cold in a cache of its own, then the warm runs
+    alternating (this tree's first warm run counts), each tree's medians and their ratio."""
+    other = tmp_path / "other"
+    (other / "benchmarks").mkdir(parents=True)
+    (other / "benchmarks" / "bench_first_iteration.py").write_text("")
+    seen = []
+
+    def fake_run(cache, extra, work, label, root=None):
+        seen.append((cache.name, root))
+        mine = root is None
+        t = {"cache-a": 2.0, "cache-b": 9.0, "cache-c": 4.0}[cache.name] + 0.1 * len(seen)
+        return {"stages": [["compiling", 1.0 if mine else 2.0]], "events": [],
+                "first_iteration_s": t}
+
+    monkeypatch.setattr(bf, "run", fake_run)
+    assert bf.main(["--root", str(other), "--warm-repeats", "3",
+                    "--out", str(tmp_path / "f.json")]) == 0
+    assert seen == [("cache-a", None), ("cache-a", None), ("cache-b", None),
+                    ("cache-c", other), ("cache-c", other), ("cache-a", None),
+                    ("cache-c", other), ("cache-a", None), ("cache-c", other)]
+    warm = json.loads((tmp_path / "f.json").read_text())["warm runs"]
+    assert warm["this tree"]["first_iteration_s"] == pytest.approx([2.2, 2.6, 2.8])
+    assert warm["this tree"]["medians"]["first iteration"] == pytest.approx(2.6)
+    assert warm["other"]["medians"]["first iteration"] == pytest.approx(4.7)
+    assert warm["other"]["medians"]["start-up"] == 2.0  # stages from the records
+    assert warm["other"]["medians"]["compiling"] == pytest.approx(4.7 - 2.0)
+    out = capsys.readouterr().out
+    assert "warm, medians of 3 runs" in out and f"{2.6 / 4.7:7.3f}" in out
+    with pytest.raises(SystemExit, match="no benchmarks"):
+        bf.main(["--root", str(tmp_path)])
+    with pytest.raises(SystemExit, match="--warm-repeats 0"):
+        bf.main(["--warm-repeats", "0"])
