@@ -30,8 +30,8 @@ script (the shared machine's speed drifts, so compare within one run).
 process to the next, mostly in the imports) and prints the medians of its first iteration
 and of its stages. ``--root OTHER`` (another checkout of this repository) also runs OTHER's
 code (its own benchmark script as the worker, OTHER first on ``PYTHONPATH``) cold in a cache
-of its own and then warm, alternating with this tree's warm runs, and prints both medians
-side by side with their ratio.
+of its own (printed stage by stage like this tree's cold run) and then warm, alternating with
+this tree's warm runs, and prints both medians side by side with their ratio.
 """
 
 from __future__ import annotations
@@ -187,9 +187,10 @@ def warm_runs(args, extra: list[str], work: Path, first: dict) -> dict:
     with ``--root``, as many of OTHER's after a cold one of its own, alternating; for each
     tree its runs' first iterations and stage seconds and their medians."""
     trees = {"this tree": (None, "a")}
+    cold = None
     if args.root is not None:
         trees["other"] = (args.root, "c")
-        run(work / "cache-c", extra, work, "other-cold", args.root)
+        cold = run(work / "cache-c", extra, work, "other-cold", args.root)
     runs = {name: [] for name in trees}
     runs["this tree"].append(first)
     for i in range(args.warm_repeats):
@@ -199,8 +200,12 @@ def warm_runs(args, extra: list[str], work: Path, first: dict) -> dict:
             rec = run(work / f"cache-{cache}", extra, work, f"{name[:5]}-warm{i}", root)
             runs[name].append({"first_iteration_s": rec["first_iteration_s"],
                                "stages": summarise(rec)})
-    return {name: {"first_iteration_s": [r["first_iteration_s"] for r in rs],
-                   "medians": medians(rs)} for name, rs in runs.items()}
+    out = {name: {"first_iteration_s": [r["first_iteration_s"] for r in rs],
+                  "medians": medians(rs)} for name, rs in runs.items()}
+    if cold is not None:
+        out["other"]["cold"] = {"first_iteration_s": cold["first_iteration_s"],
+                                "stages": summarise(cold)}
+    return out
 
 
 def medians(runs: list[dict]) -> dict:
@@ -217,6 +222,9 @@ def medians(runs: list[dict]) -> dict:
 
 
 def print_warm(warm: dict) -> None:
+    if "cold" in warm.get("other", {}):
+        print_run("other, cold", warm["other"]["cold"]["stages"])
+        print(f"\nother, cold: first iteration {warm['other']['cold']['first_iteration_s']:.2f} s")
     n = len(warm["this tree"]["first_iteration_s"])
     names = list(warm)
     print(f"\nwarm, medians of {n} runs (s): " + ", ".join(names)

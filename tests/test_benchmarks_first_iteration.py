@@ -120,8 +120,10 @@ def test_warm_repeats_alternate_with_the_other_tree_and_print_medians(monkeypatc
     assert warm["other"]["medians"]["first iteration"] == pytest.approx(4.7)
     assert warm["other"]["medians"]["start-up"] == 2.0  # stages from the records
     assert warm["other"]["medians"]["compiling"] == pytest.approx(4.7 - 2.0)
+    assert warm["other"]["cold"]["first_iteration_s"] == pytest.approx(4.4)
     out = capsys.readouterr().out
     assert "warm, medians of 3 runs" in out and f"{2.6 / 4.7:7.3f}" in out
+    assert "other, cold: first iteration 4.40 s" in out
     with pytest.raises(SystemExit, match="no benchmarks"):
         bf.main(["--root", str(tmp_path)])
     with pytest.raises(SystemExit, match="--warm-repeats 0"):
