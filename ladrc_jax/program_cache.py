@@ -122,8 +122,9 @@ def load_ahead(calls) -> None:
     """``prefetch`` each ``(call, args)`` of ``calls`` (``cached_jit`` calls; others are
     skipped), all at once in threads: reading and deserialising a compiled program from the
     compilation cache runs outside Python's lock, so the programs of a step load side by side
-    (0.5-0.9 s one after another for the tuning iteration's three) and each one's reading
-    overlaps the others' lowering. Returns when all are loaded; an error of one is raised."""
+    and each one's reading overlaps the others' lowering (the tuning iteration's three, warm:
+    a median of 0.70 s against 0.80 s one after another). Returns when all are loaded; an
+    error of one is raised."""
     calls = [(c, a) for c, a in calls if hasattr(c, "prefetch")]
     if len(calls) < 2:
         for c, a in calls:
