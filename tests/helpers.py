@@ -8,8 +8,10 @@ the observer's steady window of the theorems) for sweeps. ``nominal_run``: one r
 ``octagon_moving_start``: the default octagon at 1 ms with and without its start from rest,
 planned once per session. ``warp_by_quadrature``: the start ramp integrated numerically.
 ``synthetic_sweep``: a sweep result with known values, for the analysis, file and figure tests.
+``compilations``: the XLA compilations (and compilation-cache reads) JAX makes in a block.
 """
 
+import contextlib
 import functools
 
 import numpy as np
@@ -89,3 +91,23 @@ def synthetic_sweep(coords, attrs=None, **data):
             "steady_start": 1.0, "noise_std": [0.0, 0.0], "u_max": [None, None]}
     return SweepResult(dims, {d: np.asarray(coords[d], float) for d in dims}, out,
                        dict(FIELDS), {**base, **(attrs or {})})
+
+
+@contextlib.contextmanager
+def compilations():
+    """Within the block, the list of the programs (``fun_name``) that JAX compiles or reads
+    back from the compilation cache (its ``backend_compile`` events)."""
+    import jax
+    from jax._src import monitoring
+
+    seen = []
+
+    def listen(event, secs, **kw):
+        if "backend_compile" in event:
+            seen.append(kw.get("fun_name"))
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        yield seen
+    finally:
+        monitoring.unregister_event_duration_listener(listen)

@@ -8,6 +8,7 @@ import jax
 import numpy as np
 import pytest
 from helpers import TUNING_SHORT_PLAN as PLAN
+from helpers import compilations
 
 import ladrc_jax as lj
 from ladrc_jax import margins as mg
@@ -272,8 +273,6 @@ def test_the_iteration_reads_the_margins_program_and_keeps_the_one_program_numbe
     gradient and feasibility index of the whole objective differentiated as one function,
     and refuses Table 1, which violates the constraints. Its three programs, loaded ahead
     side by side (``step.prefetch``), leave nothing to compile at the first call."""
-    from jax._src import monitoring
-
     from tuning.fit import _compile_eval, batch_tree, compile_step, default_optimizer
 
     obj, param, start = setup
@@ -282,23 +281,17 @@ def test_the_iteration_reads_the_margins_program_and_keeps_the_one_program_numbe
     opt = default_optimizer()
     cache.clear()  # programs built with the store on (``values_dir``), so each is its own
     step = compile_step(obj, param, mode, lim, opt)
-    compiled = []
-
-    def listen(event, secs, **kw):
-        compiled.append(kw.get("fun_name")) if "backend_compile" in event else None
-
     for g, feasible in ((start, True), (LAD, False)):
         th = jax.numpy.asarray(param.from_gains(g))[None]
         z = np.zeros(1)
         args = (th, z, np.zeros_like(th), z, jax.vmap(opt.init)(th), z, w)
         if feasible:
             step.prefetch(*args)
-            jax.monitoring.register_event_duration_secs_listener(listen)
-        try:
+            with compilations() as compiled:
+                out = step(*args)
+            assert compiled == []
+        else:
             out = step(*args)
-        finally:
-            monitoring.unregister_event_duration_listener(listen) if feasible else None
-        assert compiled == []
         assert bool(out.ok[0]) is feasible
         v, grad, r = _compile_eval(obj, param, mode, lim)(th, w)
         np.testing.assert_allclose(out.trial_radius, r, rtol=1e-12)

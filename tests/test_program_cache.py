@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import compilations
 
 from ladrc_jax import value_cache as vc
 from ladrc_jax.program_cache import LEAF, SUFFIX, cached_jit, load_ahead
@@ -115,20 +116,6 @@ def test_an_output_tree_that_is_not_the_function_s_is_refused(values_dir):
 
 
 
-def _compiles():
-    """A list that the backend's compilations (and cache reads) are appended to, and the
-    function that stops it."""
-    seen = []
-
-    def listen(event, secs, **kw):
-        if "backend_compile" in event:
-            seen.append(event)
-
-    jax.monitoring.register_event_duration_secs_listener(listen)
-    from jax._src import monitoring
-    return seen, lambda: monitoring.unregister_event_duration_listener(listen)
-
-
 def test_programs_loaded_ahead_are_the_ones_called(values_dir):
     """``load_ahead`` compiles both programs (from their arguments' shapes alone); the calls
     after it then compile nothing and give jax.jit's numbers, also fed their own outputs, and
@@ -139,12 +126,9 @@ def test_programs_loaded_ahead_are_the_ones_called(values_dir):
                                                                      _tree)]
     specs = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), _args())
     load_ahead([(c, specs) for c in calls] + [(lambda *a: None, specs)])  # no prefetch: skipped
-    seen, stop = _compiles()
-    try:
+    with compilations() as seen:
         got = [c(*_args()) for c in calls]
         again = calls[0](got[0][0], _args()[1])  # its own output as the argument
-    finally:
-        stop()
     assert seen == []
     for g, f in zip(got, (fn, other), strict=True):
         for a, b in zip(jax.tree_util.tree_leaves(g), jax.tree_util.tree_leaves(
@@ -161,12 +145,9 @@ def test_a_program_already_called_is_not_loaded_again(values_dir):
     fn, _ = _counting(3.0)
     call = cached_jit("toy", ("toy", 3.0), fn, _tree)
     call(*_args())
-    seen, stop = _compiles()
-    try:
+    with compilations() as seen:
         call.prefetch(*_args())
         call(*_args())
-    finally:
-        stop()
     assert seen == []
 
 _SHARDED = """
