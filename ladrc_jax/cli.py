@@ -9,9 +9,11 @@ is listed in docs/outputs.md. With the environment variable ``LADRC_JAX_QUICK=1`
 command runs with short settings (fewer iterations and points, a shorter path): a smoke test
 of an installation, not results. Every command keeps its compiled programs in a cache
 directory, pruned at its end to a size limit (``ladrc_jax.compile_cache``: ``LADRC_JAX_CACHE``,
-``LADRC_JAX_CACHE_MAX_MB``). Other packages add subcommands through the entry-point group
-``ladrc_jax.commands``: each entry point is a function ``register(subparsers)`` that adds a
-parser and sets ``func=callable(args) -> int`` as its default.
+``LADRC_JAX_CACHE_MAX_MB``), and runs with Python's garbage collector set to collect less
+often (``ladrc_jax.gc_thresholds``; the thresholds before are restored). Other packages add
+subcommands through the entry-point group ``ladrc_jax.commands``: each entry point is a
+function ``register(subparsers)`` that adds a parser and sets ``func=callable(args) -> int``
+as its default.
 
 This module holds ``demo``, ``simulate``, ``build_parser`` and ``main``; the parser's building
 blocks are ``ladrc_jax.cli_args``, the file and gains options ``ladrc_jax.cli_files``, and
@@ -234,6 +236,13 @@ def run_demo(args) -> int:
 
 
 def main(argv=None) -> int:
+    from ladrc_jax.gc_thresholds import fewer_collections
+
+    with fewer_collections():  # tracing and compiling: fewer full collections
+        return _main(argv)
+
+
+def _main(argv) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     from ladrc_jax.compile_cache import cli_cache_limit, cli_compilation_cache
