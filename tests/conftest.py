@@ -6,6 +6,7 @@ Under pytest-xdist (``-n``) the controlling process makes the directory before i
 workers; they inherit it through ``LADRC_JAX_CACHE`` and share it, and only the controller
 removes it at the end."""
 
+import gc
 import os
 import shutil
 import subprocess
@@ -43,6 +44,12 @@ import jax  # noqa: E402
 
 from ladrc_jax import value_cache as vc  # noqa: E402
 from ladrc_jax.compile_cache import CACHE_ENV, enable_compilation_cache  # noqa: E402
+from ladrc_jax.gc_thresholds import THRESHOLDS  # noqa: E402
+
+# the command line's garbage-collector thresholds for the whole session (controller and
+# workers): full collections of a worker's millions of long-lived objects had taken 7-9 % of
+# its time (ladrc_jax.gc_thresholds)
+gc.set_threshold(*THRESHOLDS)
 
 jax.config.update("jax_enable_x64", True)
 
