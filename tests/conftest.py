@@ -47,8 +47,8 @@ from ladrc_jax.compile_cache import CACHE_ENV, enable_compilation_cache  # noqa:
 from ladrc_jax.gc_thresholds import THRESHOLDS  # noqa: E402
 
 # the command line's garbage-collector thresholds for the whole session (controller and
-# workers): full collections of a worker's millions of long-lived objects had taken 7-9 % of
-# its time (ladrc_jax.gc_thresholds)
+# workers): full collections of a worker's millions of long-lived objects had taken 18 s of
+# its 516 s (ladrc_jax.gc_thresholds)
 gc.set_threshold(*THRESHOLDS)
 
 jax.config.update("jax_enable_x64", True)
