@@ -61,6 +61,7 @@ from ladrc_jax.cli_files import (
     start_gains,
 )
 from ladrc_jax.errors import InputError
+from ladrc_jax.gc_thresholds import fewer_collections
 
 __all__ = [
     "EXIT_DIVERGED", "build_parser", "main", "run_demo", "run_simulate",
@@ -236,8 +237,6 @@ def run_demo(args) -> int:
 
 
 def main(argv=None) -> int:
-    from ladrc_jax.gc_thresholds import fewer_collections
-
     with fewer_collections():  # tracing and compiling: fewer full collections
         return _main(argv)
 
