@@ -9,7 +9,8 @@ with the plugin ``suite_events.py`` and prints: the wall time from launch to exi
 time pytest reports; the seconds before the first test (start-up and collection, the
 slowest process); the tests' seconds summed (setup, call and teardown, all workers), of
 which JAX's tracing, lowering and XLA compilation in the test processes, and the
-persistent compilation cache's writes and reads; the test files and the program families
+persistent compilation cache's writes and reads, and Python's garbage collections in the
+test processes (all, and the full ones); the test files and the program families
 with the most seconds. With ``--root OTHER`` the suite of OTHER (its tests, its code first on
 ``sys.path``, this environment's packages) runs first and each figure is printed beside
 it with the ratio, since the shared machine's speed drifts by 15-30 % within an hour:
@@ -71,6 +72,8 @@ def summarise(records: dict, wall: float, stdout: str) -> dict:
             acc[0], acc[1] = acc[0] + s, acc[1] + n
         for name, (s, _) in rec["cache"].items():
             cache[f"cache {name}_s"] += s
+        for name, (s, _) in rec.get("gc", {}).items():
+            cache[f"gc {name}_s"] += s
     for test, s in tests.items():
         files[test.split("::")[0]] += s
     first = [r.get("first_test_s") or 0.0 for r in records.values()]
@@ -93,7 +96,8 @@ def print_figures(runs: dict, top: int) -> None:
     head = "".join(f"{n:>16}" for n in names) + ("       ratio" if len(names) == 2 else "")
     print(f"{'':34}{head}")
     keys = ["wall_s", "pytest_s", "passed", "workers", "first_test_s", "test_s", "tracing_s",
-            "lowering_s", "XLA compilation_s", "cache put_s", "cache get_s"]
+            "lowering_s", "XLA compilation_s", "cache put_s", "cache get_s", "gc all_s",
+            "gc full_s"]
     for k in keys:
         vals = [runs[n].get(k) for n in names]
         cells = "".join(f"{v:>16.1f}" if isinstance(v, float) else f"{v!s:>16}" for v in vals)

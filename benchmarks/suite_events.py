@@ -16,7 +16,9 @@ Per process (the controller and each pytest-xdist worker) it writes
   first test: start-up and collection;
 - ``cache``: {"put" | "get": [seconds, count]}, the persistent compilation cache's writes
   and reads, where this JAX has the functions it wraps (``jax._src.compilation_cache``,
-  internal; left out otherwise).
+  internal; left out otherwise);
+- ``gc``: {"all" | "full": [seconds, count]}, Python's garbage collections (from
+  ``gc.callbacks``), all of them and the full ones (the oldest generation).
 
 Subprocesses the tests start (command line, notebook kernels) are not recorded; their time
 is in the tests' seconds.
@@ -25,6 +27,7 @@ is in the tests' seconds.
 from __future__ import annotations
 
 import collections
+import gc
 import json
 import os
 import time
@@ -44,6 +47,17 @@ class _Recorder:
         self.events = collections.defaultdict(lambda: collections.defaultdict(lambda: [0.0, 0]))
         self.programs = collections.defaultdict(lambda: [0.0, 0])
         self.cache = collections.defaultdict(lambda: [0.0, 0])
+        self.gc = {"all": [0.0, 0], "full": [0.0, 0]}
+        self._gc_start = None
+
+    def on_gc(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._gc_start = time.perf_counter()
+        elif self._gc_start is not None:
+            seconds = time.perf_counter() - self._gc_start
+            _add(self.gc["all"], seconds)
+            if info["generation"] == 2:
+                _add(self.gc["full"], seconds)
 
     def on_duration(self, event: str, duration: float, **kw) -> None:
         name = event.rsplit("/", 1)[-1]
@@ -72,7 +86,7 @@ class _Recorder:
 
     def as_json(self) -> dict:
         return {"first_test_s": self.first_test, "tests": self.tests, "events": self.events,
-                "programs": self.programs, "cache": self.cache}
+                "programs": self.programs, "cache": self.cache, "gc": self.gc}
 
 
 def _add(acc: list, seconds: float) -> None:
@@ -86,6 +100,7 @@ if _REC is not None:
 
     jax.monitoring.register_event_duration_secs_listener(_REC.on_duration)
     _REC.wrap_cache()
+    gc.callbacks.append(_REC.on_gc)
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -17,29 +17,32 @@ sys.modules[_spec.name] = bs
 _spec.loader.exec_module(bs)
 
 TINY_TEST = '''
-import time
+import gc, time
 import jax, jax.numpy as jnp
 
 def test_compiles_once():
     f = jax.jit(lambda x: jnp.sin(x) * 2.0 + x)
     assert float(f(jnp.float32(0.0))) == 0.0
+    gc.collect()
     time.sleep(0.2)
 '''
 
 
 def test_summary_adds_the_records_of_every_process():
     rec = {"first_test_s": 1.5, "tests": {}, "cache": {"put": [0.5, 3]},
+           "gc": {"all": [0.75, 9], "full": [0.25, 1]},
            "events": {"tests/test_a.py": {"backend_compile_duration": [2.0, 4],
                                           "jaxpr_trace_duration": [1.0, 2]}},
            "programs": {"backend_compile_duration jit(f)": [2.0, 4]}}
     controller = dict(rec, first_test_s=0.5,
                       tests={"tests/test_a.py::t1": 3.0, "tests/test_b.py::t2": 4.0},
-                      events={}, programs={}, cache={})
+                      events={}, programs={}, cache={}, gc={})
     s = bs.summarise({"controller": controller, "gw0": rec, "gw1": rec}, 10.0,
                      "..\n2 passed in 9.50s\n")
     assert (s["passed"], s["pytest_s"], s["workers"], s["wall_s"]) == (2, 9.5, 2, 10.0)
     assert s["test_s"] == 7.0 and s["first_test_s"] == 1.5
     assert s["XLA compilation_s"] == 4.0 and s["tracing_s"] == 2.0 and s["cache put_s"] == 1.0
+    assert s["gc all_s"] == 1.5 and s["gc full_s"] == 0.5
     assert list(s["files"]) == ["tests/test_b.py", "tests/test_a.py"]
     assert s["programs"] == {"XLA compilation jit(f)": [4.0, 8]}
 
@@ -61,6 +64,8 @@ def test_plugin_records_a_test_and_its_compilation(tmp_path):
     assert compiled[1] >= 1 and compiled[0] > 0
     assert any(name.startswith("backend_compile_duration jit(") for name in rec["programs"])
     assert rec["first_test_s"] > 0
+    (full_s, full_n), (all_s, all_n) = rec["gc"]["full"], rec["gc"]["all"]
+    assert full_n >= 1 and all_n >= full_n and all_s >= full_s > 0  # the test's gc.collect()
     assert sorted(q.name for q in events.iterdir()) == ["controller.json"]  # no temporaries
 
 
