@@ -6,6 +6,7 @@ torque figure (never NaN), and ``tracking_loss`` is ``inf`` with zero gradient t
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -43,6 +44,10 @@ def metric_arrays(out: Trajectory) -> dict:
     return m
 
 
+# one compiled program per trajectory shape, not one per operation
+_metric_program = jax.jit(metric_arrays)
+
+
 def tracking_metrics(out: Trajectory) -> dict:
     """Metrics of a rollout as Python floats (numpy arrays for a batch of rollouts).
 
@@ -51,7 +56,7 @@ def tracking_metrics(out: Trajectory) -> dict:
     ``iae_m_s`` (integral of |e|, m s), ``rms_torque_Nm``, ``max_torque_Nm``, ``diverged``,
     ``diverged_time_s`` (None when it did not diverge).
     """
-    m = {k: np.asarray(v) for k, v in metric_arrays(out).items()}
+    m = {k: np.asarray(v) for k, v in _metric_program(out).items()}
     step = np.asarray(out.diverged_step)
     t = np.asarray(out.t)
     at = np.take_along_axis(t, np.maximum(step, 0)[..., None], axis=-1)[..., 0]

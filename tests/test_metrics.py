@@ -49,3 +49,16 @@ def test_batched_metrics_are_arrays():
     batch = jax.vmap(lambda e: _traj(e))(err)
     m = lj.tracking_metrics(batch)
     np.testing.assert_allclose(m["rms_error_m"], np.sqrt(2) * np.array([1e-3, 2e-3]))
+
+
+def test_metrics_are_one_compiled_program():
+    """``tracking_metrics`` runs its reductions as one program per trajectory shape, not
+    one per operation (a length no other test uses, so that it compiles here)."""
+    from helpers import compilations
+
+    err = jnp.asarray(np.random.default_rng(0).normal(size=(37, 2)) * 1e-3)
+    traj = _traj(err)
+    with compilations() as seen:
+        m = lj.tracking_metrics(traj)
+    assert seen == ["jit(metric_arrays)"]
+    np.testing.assert_allclose(m["rms_error_m"], np.sqrt(np.mean(np.sum(err**2, -1))), rtol=1e-6)
