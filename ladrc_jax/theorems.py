@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -243,6 +244,7 @@ def tracking_bound(wc, sigma, e0=None, t_start=None):
     return jnp.stack([b1, b2], axis=-1)
 
 
+@jax.jit  # one program for all points, not one per operation
 def window_bounds(wo, wc, delta, delta_apriori, xi_start, e_start, alpha=(3.0, 3.0, 1.0)):
     """Theorem 1 and 2 bounds on a window t >= t0 of one run, per joint (arrays (..., 2)).
 

@@ -152,3 +152,20 @@ def test_int_arguments_give_the_float_result(name, short_ref):
         g, w = np.asarray(g), np.asarray(w)
         assert g.dtype == w.dtype
         np.testing.assert_array_equal(g, w)
+
+
+def test_window_bounds_are_one_compiled_program():
+    """Both theorems' bounds for a batch of points as one program (a batch size no other
+    test uses, so that it compiles here), equal to the bounds of each point alone."""
+    from helpers import compilations
+
+    r = np.random.default_rng(7)
+    n = 13
+    args = (r.uniform(100, 900, (n, 2)), r.uniform(10, 60, (n, 2)), r.uniform(1, 30, (n, 2)),
+            r.uniform(1, 30, (n, 2)), r.uniform(0, 1, (n, 2, 3)), r.uniform(0, 1e-3, (n, 2, 2)))
+    with compilations() as seen:
+        batch = th.window_bounds(*args)
+    assert seen == ["jit(window_bounds)"]
+    one = th.window_bounds(*(a[4] for a in args))
+    for k, v in one.items():
+        np.testing.assert_allclose(np.asarray(batch[k])[4], np.asarray(v), rtol=1e-6)
