@@ -20,9 +20,11 @@ from __future__ import annotations
 
 import csv
 import os
+from functools import partial
 from pathlib import Path
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -150,6 +152,13 @@ def waypoint_reference(
     return _clik_of(arm, dt, float(t1[-1]), (coef, t0, t1), cartesian_path, clik)
 
 
+@partial(jax.jit, static_argnums=(0, 2, 3, 4))
+def _path_program(fn, tables, n: int, dt: float, start_ramp: float):
+    """``path_tables`` of ``fn(t, *tables)``: one compiled program per path function and
+    length (``fn`` a module-level function, so that it is the same key each time)."""
+    return path_tables(lambda t: fn(t, *tables), n, dt, start_ramp)
+
+
 def _clik_of(arm, dt, duration, tables, fn, clik):
     """CLIK of the path ``fn(t, *tables)``; a ``start_ramp`` in ``clik`` warps it
     (``time_warp.time_warp``) and lengthens it by the lag."""
@@ -158,7 +167,7 @@ def _clik_of(arm, dt, duration, tables, fn, clik):
     dtype = jnp.result_type(float)
     tables = tuple(jnp.asarray(a, dtype) for a in tables)
     # nearby lengths share the tables' programs; the first 2 n + 1 half steps are kept
-    half_steps = path_tables(lambda t: fn(t, *tables), padded_steps(n), dt, ramp)
+    half_steps = _path_program(fn, tables, padded_steps(n), float(dt), ramp)
     P, V, A = (np.asarray(x)[: 2 * n + 1] for x in half_steps)
     return clik_reference(arm, dt, P, V, A, **{**CLIK_DEFAULTS, **clik})
 
@@ -217,6 +226,11 @@ def _circle_path(t, approach, t_a, t_c, center, radius, phi0, sweep):
     )
 
 
+def _circle_path_of_tables(t, *tables):
+    """``_circle_path`` with its tables flat, as ``_clik_of`` passes them."""
+    return _circle_path(t, tables[:3], *tables[3:])
+
+
 def circle_reference(
     arm: ArmParams, dt: float, plan: CirclePlan = CirclePlan(), *, margin: float = 0.02, **clik
 ) -> Reference:
@@ -262,9 +276,7 @@ def circle_reference(
         plan.start_angle,
         sweep,
     )
-    return _clik_of(
-        arm, dt, plan.duration(), tables, lambda t, *tb: _circle_path(t, tb[:3], *tb[3:]), clik
-    )
+    return _clik_of(arm, dt, plan.duration(), tables, _circle_path_of_tables, clik)
 
 
 CSV_COLUMNS = {"cartesian": ("t", "x", "y"), "joint": ("t", "q1", "q2")}

@@ -52,6 +52,18 @@ def test_circles_of_nearby_lengths_keep_their_own_samples(monkeypatch):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_circles_share_one_path_program():
+    """The path tables of a circle are one compiled program per padded length: a circle of
+    another radius and period, the same length, compiles nothing new for them."""
+    from ladrc_jax.trajectories import _path_program
+
+    first = lj.CirclePlan(turns=0.5, approach_time=0.5, hold_time=0.01)
+    lj.circle_reference(ARM, DT, first)
+    size = _path_program._cache_size()
+    lj.circle_reference(ARM, DT, first._replace(radius=0.08, period=3.0, hold_time=1.01))
+    assert _path_program._cache_size() == size
+
+
 def test_circle_is_round_and_timed():
     plan = lj.CirclePlan(
         radius=0.08, period=2.0, turns=1.5, approach_time=1.0, hold_time=0.2, direction=-1
