@@ -54,15 +54,22 @@ def loop_jacobian(
     The state is (plant, controller) of ``ladrc_jax.loop.closed_loop`` flattened with
     ``jax.flatten_util.ravel_pytree``: (q, qd, z (2, 3), u_prev) = 12 entries, linearised at
     ``operating_point`` with forward-mode ``jax.jacfwd``. ``k`` may be traced (vmappable).
+    Jitted (``dt``, ``integrator``, ``substeps``, ``eso`` static).
     """
     from ladrc_jax import scenarios as sc
-    from ladrc_jax.loop import LoopOptions, closed_loop
     from ladrc_jax.params import as_arrays
 
     if not isinstance(gains, LADRCGains):
         raise InputTypeError(f"gains must be LADRCGains, got {type(gains).__name__}")
     scenario = sc.scenario("nominal") if scenario is None else scenario
-    arm, gains = as_arrays(arm), as_arrays(gains)
+    return _jacobian_program(as_arrays(arm), as_arrays(gains), ref, k, scenario, dt=float(dt),
+                             integrator=integrator, substeps=substeps, eso=eso)
+
+
+def _jacobian(arm, gains, ref, k, scenario, *, dt, integrator, substeps, eso):
+    """``loop_jacobian``'s computation (traceable; arm and gains as arrays)."""
+    from ladrc_jax.loop import LoopOptions, closed_loop
+
     init, step = closed_loop(
         arm, gains, scenario, dt=dt, options=LoopOptions(integrator, substeps, eso)
     )
@@ -76,6 +83,9 @@ def loop_jacobian(
         return ravel_pytree((p2, c2))[0]
 
     return jax.jacfwd(f)(x0)
+
+
+_jacobian_program = jax.jit(_jacobian, static_argnames=("dt", "integrator", "substeps", "eso"))
 
 
 def loop_spectral_radius(
@@ -116,8 +126,12 @@ def loop_spectral_radius(
 
 @partial(jax.jit, static_argnames=("dt", "integrator", "substeps", "eso"))
 def _loop_radius(arm, gains, ref, samples, scenario, *, dt, integrator, substeps, eso):
+    from ladrc_jax.params import as_arrays
+
+    arm, gains = as_arrays(arm), as_arrays(gains)
+
     def one(k):
-        J = loop_jacobian(
+        J = _jacobian(
             arm, gains, ref, k, scenario, dt=dt, integrator=integrator, substeps=substeps, eso=eso
         )
         return jnp.max(jnp.abs(eigenvalues(J)))

@@ -24,6 +24,19 @@ def test_loop_jacobian_shape():
     np.testing.assert_allclose(J[0:2, 2:4], 1e-3 * np.eye(2), atol=2e-5)
 
 
+def test_loop_jacobian_is_one_compiled_program():
+    """A setting not seen before compiles the Jacobian as one program, not op by op."""
+    from helpers import compilations
+
+    arm = lj.ArmParams()
+    ref = lj.octagon_reference(arm, dt=1e-3, plan=SHORT)
+    lad, _ = lj.paper_gains("simulation")
+    with compilations() as seen:
+        J = ls.loop_jacobian(arm, lad, ref, 300, dt=1e-3, eso="euler", substeps=3)
+    assert seen == ["jit(_jacobian)"]
+    assert np.shape(J) == (12, 12) and np.all(np.isfinite(np.asarray(J)))
+
+
 def test_loop_jacobian_agrees_with_linear_theory():
     arm, ref, lad, _ = nominal_run()
     samples = jnp.array([100, 400, 900])
