@@ -128,11 +128,12 @@ def _lagrangian_base(arm):
     gravity torque at theta1 = pi/2 (theta2 = 0 / -pi/2) gives a4 + a5 and a4."""
     unloaded = arm._replace(payload=0.0)
     kinetic, potential = _lagrangian_parts(unloaded)
-    mass = jax.hessian(kinetic, argnums=1)
+    mass = jax.jit(jax.hessian(kinetic, argnums=1))
+    gravity = jax.jit(jax.grad(potential))
     z = jnp.zeros(2)
     m90, m0 = mass(jnp.array([0.0, np.pi / 2]), z), mass(jnp.zeros(2), z)
-    g_straight = jax.grad(potential)(jnp.array([np.pi / 2, 0.0]))
-    g_bent = jax.grad(potential)(jnp.array([np.pi / 2, -np.pi / 2]))
+    g_straight = gravity(jnp.array([np.pi / 2, 0.0]))
+    g_bent = gravity(jnp.array([np.pi / 2, -np.pi / 2]))
     a5, a4 = g_straight[1], g_bent[0]
     return np.array([m90[0, 0], m0[0, 0] - m90[0, 0], m90[0, 1], m90[1, 1], a4, a5])
 
@@ -148,7 +149,7 @@ def test_base_coefficients_replace_the_rod_model(arm):
     rng = np.random.default_rng(3)
     q, qd, tau = rng.uniform(-3, 3, (20, 2)), rng.uniform(-4, 4, (20, 2)), rng.uniform(-2, 2,
                                                                                       (20, 2))
-    qdd_ref, M_ref = jax.vmap(lambda *a: _lagrange_qdd(loaded, *a))(q, qd, tau)
+    qdd_ref, M_ref = jax.jit(jax.vmap(lambda *a: _lagrange_qdd(loaded, *a)))(q, qd, tau)
     np.testing.assert_allclose(lj.mass_matrix(by_base, q), M_ref, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(lj.forward_dynamics(by_base, q, qd, tau), qdd_ref, rtol=1e-9,
                                atol=1e-9)

@@ -141,14 +141,14 @@ def test_feedback_plant_and_loop_are_the_margins_loop(gains, eso):
     assert all(s.dt == DT for s in sys.values())
     loop = mg.joint_loop(gains, j, b, DT, eso)
     omega = np.geomspace(1.0, np.pi / DT * 0.999, 40)
-    resp = {k: np.asarray(v) for k, v in mg.frequency_response(loop, omega).items()}
+    resp = {k: np.asarray(v) for k, v in jax.jit(mg.frequency_response)(loop, omega).items()}
     z = np.exp(1j * omega * DT)
     for name, key in (("feedback", "C"), ("plant", "P"), ("loop", "L")):
         np.testing.assert_allclose(sys[name](z), resp[key], rtol=1e-8, err_msg=name)
     # the feedback part is the controller's y column
     np.testing.assert_allclose(sys["controller"][0, 0](z), resp["C"], rtol=1e-8)
     # negative unity feedback around the loop is the closed loop of margins
-    m = mg.joint_margins(gains, j, b, DT, eso)
+    m = jax.jit(mg.joint_margins, static_argnums=(1, 3, 4))(gains, j, b, DT, eso)
     radius = np.max(np.abs(ct.feedback(sys["loop"], 1).poles()))
     assert radius == pytest.approx(float(m.radius), rel=1e-6)
 

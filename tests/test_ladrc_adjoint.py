@@ -32,11 +32,18 @@ def _law_inputs(seed: int):
 
 
 def _vjps(hand, auto, args, seed: int):
-    """Both functions' values and VJPs at ``args`` for one random output cotangent."""
-    out_h, vjp_h = jax.vjp(hand, *args)
-    out_a, vjp_a = jax.vjp(auto, *args)
-    ct = jnp.asarray(np.random.default_rng(seed + 100).normal(size=np.shape(out_a)))
-    return (out_h, out_a), (vjp_h(ct), vjp_a(ct))
+    """Both functions' values and VJPs at ``args`` for one random output cotangent (one
+    compiled program)."""
+    shape = jax.eval_shape(auto, *args).shape
+    ct = jnp.asarray(np.random.default_rng(seed + 100).normal(size=shape))
+
+    @jax.jit
+    def both(*args):
+        out_h, vjp_h = jax.vjp(hand, *args)
+        out_a, vjp_a = jax.vjp(auto, *args)
+        return (out_h, out_a), (vjp_h(ct), vjp_a(ct))
+
+    return both(*args)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -103,8 +110,8 @@ def test_rollout_gradient_agrees_with_autodiff(eso):
                            adjoint=adjoint)
 
     x = jnp.stack([jnp.asarray(gains.wc), jnp.asarray(gains.wo), jnp.asarray(gains.b0)])
-    hand = jax.grad(lambda x: loss(x, True))(x)
-    auto = jax.grad(lambda x: loss(x, True, False))(x)
+    hand = jax.jit(jax.grad(lambda x: loss(x, True)))(x)
+    auto = jax.jit(jax.grad(lambda x: loss(x, True, False)))(x)
     assert np.all(np.isfinite(hand)) and np.all(np.asarray(hand) != 0)
     np.testing.assert_allclose(np.asarray(hand), np.asarray(auto), rtol=1e-9)
 

@@ -155,7 +155,7 @@ def test_blocks_of_steps_compute_the_plain_scan(n):
 
     p = {"w": jax.numpy.asarray([0.9, 1.1]), "v": jax.numpy.asarray(0.3)}
     c0 = jax.numpy.asarray([0.2, -0.4])
-    plain, blocked = both(p, c0)
+    plain, blocked = jax.jit(both)(p, c0)
     for a, b in zip(jax.tree_util.tree_leaves(plain), jax.tree_util.tree_leaves(blocked),
                     strict=True):
         assert a.shape == b.shape
@@ -165,7 +165,8 @@ def test_blocks_of_steps_compute_the_plain_scan(n):
         carry, (sq, _) = both(p, c0)[which]
         return jax.numpy.sum(carry) + jax.numpy.sum(sq * jax.numpy.arange(1, n + 1)[:, None])
 
-    g_plain, g_blocked = (jax.grad(loss, argnums=(0, 1))(p, c0, w) for w in (0, 1))
+    grad = jax.jit(jax.grad(loss, argnums=(0, 1)), static_argnums=2)
+    g_plain, g_blocked = (grad(p, c0, w) for w in (0, 1))
     for a, b in zip(jax.tree_util.tree_leaves(g_plain), jax.tree_util.tree_leaves(g_blocked),
                     strict=True):
         assert np.all(np.asarray(a) != 0)
@@ -181,7 +182,7 @@ def test_step_parameter_cotangents_are_summed_pairwise():
     n = 5000
     w = (rng.normal(size=n) * 1e4 + 1.0).astype(np.float32)  # large terms, small total
     p = jax.numpy.float32(1.0)
-    g = jax.grad(lambda a: jax.numpy.sum(_tile(a, n) * w))(p)
+    g = jax.jit(jax.grad(lambda a: jax.numpy.sum(_tile(a, n) * w)))(p)
     exact = np.sum(w.astype(np.float64))
     running = np.float32(0)
     for x in w:  # what a scan's accumulated cotangent does

@@ -299,7 +299,7 @@ def test_noise_to_torque_against_lyapunov_and_impulse(case):
 
 def _gain_crossovers(g, b, T):
     loop = mg.joint_loop(g, 0, b, T)
-    L = np.asarray(mg.frequency_response(loop, mg.frequency_grid(T, 20000))["L"])
+    L = np.asarray(jax.jit(mg.frequency_response)(loop, mg.frequency_grid(T, 20000))["L"])
     return int(np.sum(np.diff(np.sign(np.abs(L) - 1.0)) != 0))
 
 

@@ -116,7 +116,7 @@ def test_diverged_rollout_gives_inf_not_nan(setup):
     obj = make_objective(obj.arm, ("nominal",), plan=PLAN, config=CFG, reference=obj.reference,
                          u_max=(np.inf, np.inf))
     bad = lad._replace(b0=jnp.asarray([0.5, 0.5]))
-    t = obj.terms(bad)
+    t = jax.jit(obj.terms)(bad)
     assert bool(np.all(np.asarray(t.diverged)))
     assert np.isinf(float(obj(bad)))
     for leaf in jax.tree_util.tree_leaves(t):
@@ -179,17 +179,17 @@ def test_batched_terms_are_those_of_each_gain_set(setup):
         lj.as_arrays(lad))
     w = obj.weights._replace(effort=jnp.array([0.0, 1e-3, 1e-2]))
     w = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(jnp.asarray(a, float), (k,)), w)
-    want = jax.vmap(obj.terms)(gains)
-    got = obj.batched_terms(gains)
+    want = jax.jit(jax.vmap(obj.terms))(gains)
+    got = jax.jit(obj.batched_terms)(gains)
     for a, b in zip(jax.tree_util.tree_leaves(want), jax.tree_util.tree_leaves(got),
                     strict=True):
         assert np.shape(a) == np.shape(b) == (k, obj.n_scenarios)
         np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-12)
-    v = obj.batched(gains, w)
+    v = jax.jit(obj.batched)(gains, w)
     def member(tree, i):
         return jax.tree_util.tree_map(lambda a: a[i], tree)
 
-    each = [float(obj(member(gains, i), member(w, i))) for i in range(k)]
+    each = [float(jax.jit(obj)(member(gains, i), member(w, i))) for i in range(k)]
     np.testing.assert_allclose(np.asarray(v), each, rtol=1e-12)
     assert len(set(each)) == k  # the weights and gains differ between the members
 

@@ -49,8 +49,8 @@ def test_gradient_through_the_map_matches_differences_at_the_ratio_floor():
     still the derivative: it agrees with central differences (no NaN, no spurious zero)."""
     p = parameterization(LAD)
     th = jnp.asarray(p.from_gains(LAD)).at[2].set(-40.0)  # wo/wc -> 1
-    f = lambda t: jnp.stack(p.to_gains(t)[:3]).ravel()
-    jac = np.asarray(jax.jacfwd(f)(th))
+    f = jax.jit(lambda t: jnp.stack(p.to_gains(t)[:3]).ravel())
+    jac = np.asarray(jax.jit(jax.jacfwd(f))(th))
     h = 1e-6
     step = lambda i, s: np.asarray(f(th.at[i].add(s * h)))
     fd = np.stack([(step(i, 1) - step(i, -1)) / (2 * h) for i in range(th.shape[0])], axis=1)

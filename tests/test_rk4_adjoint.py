@@ -96,7 +96,7 @@ def test_vmapped_lanes_with_shared_coefficients():
         def f(coef, qs):
             qn, qdn = jax.vmap(lambda a: step(coef, fparams, a, qd, tau))(qs)
             return jnp.sum(qn**2) + jnp.sum(jnp.sin(qdn))
-        return jax.grad(f, argnums=(0, 1))(coef, qs)
+        return jax.jit(jax.grad(f, argnums=(0, 1)))(coef, qs)
 
     for w, g in zip(jax.tree_util.tree_leaves(loss(_generic(friction))),
                     jax.tree_util.tree_leaves(loss(_adjoint(friction))), strict=True):
@@ -126,9 +126,9 @@ def test_rollout_gradient_agrees_with_autodiff_and_forward_mode():
                            adjoint=adjoint)
 
     x = (jnp.asarray(gains.wc, float), [jnp.asarray(getattr(arm, k), float) for k in names])
-    hand = jax.grad(lambda wc, v: loss(wc, v, True), argnums=(0, 1))(*x)
-    auto = jax.grad(lambda wc, v: loss(wc, v, True, False), argnums=(0, 1))(*x)
-    fwd = jax.jacfwd(lambda wc, v: loss(wc, v, False), argnums=(0, 1))(*x)
+    hand = jax.jit(jax.grad(lambda wc, v: loss(wc, v, True), argnums=(0, 1)))(*x)
+    auto = jax.jit(jax.grad(lambda wc, v: loss(wc, v, True, False), argnums=(0, 1)))(*x)
+    fwd = jax.jit(jax.jacfwd(lambda wc, v: loss(wc, v, False), argnums=(0, 1)))(*x)
     for h, a, f in zip(*(jax.tree_util.tree_leaves(t) for t in (hand, auto, fwd)), strict=True):
         assert np.all(np.isfinite(h)) and np.max(np.abs(h)) > 0
         np.testing.assert_allclose(np.asarray(h), np.asarray(a), rtol=1e-10, atol=1e-14)
