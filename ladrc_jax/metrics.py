@@ -54,7 +54,8 @@ def tracking_metrics(out: Trajectory) -> dict:
     Keys: ``rms_error_m``, ``max_error_m`` (Euclidean Cartesian error, m), ``rms_x_m``,
     ``rms_y_m``, ``max_x_m``, ``max_y_m`` (per axis, m), ``rms_joint_rad`` (joint space),
     ``iae_m_s`` (integral of |e|, m s), ``rms_torque_Nm``, ``max_torque_Nm``, ``diverged``,
-    ``diverged_time_s`` (None when it did not diverge).
+    ``diverged_time_s`` (None when it did not diverge). The reductions run as one compiled
+    program per trajectory shape (``metric_arrays`` jitted).
     """
     m = {k: np.asarray(v) for k, v in _metric_program(out).items()}
     step = np.asarray(out.diverged_step)

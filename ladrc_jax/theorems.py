@@ -257,7 +257,8 @@ def window_bounds(wo, wc, delta, delta_apriori, xi_start, e_start, alpha=(3.0, 3
     -------
     {"sigma": (..., 2, 3), "sigma_apriori": (..., 2, 3), "lambda_paper": (..., 2, 2) eq. (55)
     with e_s(0) = |e1(t0)| + |e2(t0)| (valid for t >= t0 + T4), "lambda_steady": (..., 2, 2)
-    ``tracking_bound`` with the free response of e(t0) (valid for t >= t0)}.
+    ``tracking_bound`` with the free response of e(t0) (valid for t >= t0)}. Jitted: one
+    program per shape of the inputs.
     """
     wo, wc, delta, delta_apriori, xi_start, e_start = (
         jnp.asarray(x, jnp.result_type(float))
