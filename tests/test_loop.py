@@ -64,7 +64,8 @@ def test_a_diverged_run_is_frozen_with_zero_torque():
     start from rest)."""
     bare = ARM._replace(armature=(0.0, 0.0))
     ref = lj.octagon_reference(bare, plan=SHORT_PLAN)
-    (q, u, div), first = lj.run_loop(bare, LAD, ref, lj.scenario("nominal"), _record_reducer())
+    (q, u, div), first = jax.jit(
+        lambda: lj.run_loop(bare, LAD, ref, lj.scenario("nominal"), _record_reducer()))()
     q, u, div, first = map(np.asarray, (q, u, div, first))
     assert 0 < first < len(div) - 2 and not div[:first].any() and div[first:].all()
     assert np.all(u[first:] == 0) and np.any(u[:first] != 0)

@@ -118,7 +118,7 @@ def test_diverged_rollout_gives_inf_not_nan(setup):
     bad = lad._replace(b0=jnp.asarray([0.5, 0.5]))
     t = jax.jit(obj.terms)(bad)
     assert bool(np.all(np.asarray(t.diverged)))
-    assert np.isinf(float(obj(bad)))
+    assert np.isinf(float(jax.jit(obj)(bad)))
     for leaf in jax.tree_util.tree_leaves(t):
         assert not np.any(np.isnan(np.asarray(leaf, float)))
 
@@ -243,7 +243,7 @@ def test_an_objective_built_in_traced_code_differentiates_through_its_arm(setup)
         return dataclasses.replace(obj, arm=obj.arm._replace(m2=m2))(lad)
 
     m2 = float(obj.arm.m2)
-    got = float(jax.grad(value)(m2))
+    got = float(jax.jit(jax.grad(value))(m2))
     h = 1e-4 * m2
     want = (float(value(m2 + h)) - float(value(m2 - h))) / (2 * h)
     np.testing.assert_allclose(got, want, rtol=1e-5)
