@@ -189,7 +189,8 @@ def test_batched_terms_are_those_of_each_gain_set(setup):
     def member(tree, i):
         return jax.tree_util.tree_map(lambda a: a[i], tree)
 
-    each = [float(jax.jit(obj)(member(gains, i), member(w, i))) for i in range(k)]
+    call = jax.jit(obj)
+    each = [float(call(member(gains, i), member(w, i))) for i in range(k)]
     np.testing.assert_allclose(np.asarray(v), each, rtol=1e-12)
     assert len(set(each)) == k  # the weights and gains differ between the members
 

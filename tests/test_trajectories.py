@@ -54,7 +54,8 @@ def test_circles_of_nearby_lengths_keep_their_own_samples(monkeypatch):
 
 def test_circles_share_one_path_program():
     """The path tables of a circle are one compiled program per padded length: a circle of
-    another radius and period, the same length, compiles nothing new for them."""
+    another radius, period and length that pads to the same length compiles nothing new
+    for them."""
     from ladrc_jax.trajectories import _path_program
 
     first = lj.CirclePlan(turns=0.5, approach_time=0.5, hold_time=0.01)
