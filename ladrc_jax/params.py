@@ -128,7 +128,24 @@ def as_arrays(params: NamedTuple) -> NamedTuple:
     """Return ``params`` with every field converted to a JAX array (default float dtype);
     ``None`` fields (an arm's unused optional terms) stay ``None``."""
     dtype = jnp.result_type(float)
-    return type(params)(*(None if f is None else jnp.asarray(f, dtype=dtype) for f in params))
+    return type(params)(*(None if f is None else device_array(f, dtype) for f in params))
+
+
+def device_array(value: Any, dtype, shape: tuple[int, ...] | None = None) -> jax.Array:
+    """``jnp.asarray(value, dtype)`` (broadcast to ``shape`` when given) without a program.
+
+    A JAX array already of ``dtype`` (and ``shape``) is returned as it is, and one to convert
+    (or anything holding a tracer) goes through ``jnp``; a Python or numpy value is converted
+    on the host and transferred. ``jnp.asarray`` would convert it on the host too (the same
+    bits), and then compile a program to copy it: one per operation, shape and dtype, some
+    8 ms each in every process (a tuning run made a dozen before its first iteration)."""
+    dtype = np.dtype(dtype)
+    if isinstance(value, jax.Array) or not is_concrete(value):
+        same = isinstance(value, jax.Array) and value.dtype == dtype  # (a dtype equals None)
+        out = value if same else jnp.asarray(value, dtype)
+        return out if shape is None or out.shape == tuple(shape) else jnp.broadcast_to(out, shape)
+    host = np.asarray(value, dtype)
+    return jax.device_put(host if shape is None else np.broadcast_to(host, shape))
 
 
 def paper_gains(which: str = "simulation") -> tuple[LADRCGains, PIDGains]:

@@ -78,12 +78,29 @@ def _defaults() -> dict:
 
 def _base(**kw) -> dict:
     f = jnp.result_type(float)
-    d = {**_defaults(), "noise_key": jax.random.PRNGKey(0), **kw}
+    d = {**_defaults(), **kw}
+    if "noise_key" not in kw:
+        d["noise_key"] = prng_key(0)
     # converted on the host and transferred (jax.device_put): outside a traced function, a
     # conversion by jnp.asarray is a small program to compile or load, one per shape
     return {k: (_key(v) if k == "noise_key"
                 else jax.device_put(as_float_array(f"Scenario.{k}", v).astype(f)))
             for k, v in d.items()}
+
+
+def prng_key(seed: int) -> jax.Array:
+    """``jax.random.PRNGKey(seed)``, the same (2,) uint32 key, made on the host.
+
+    The default threefry key of an integer seed is its two 32-bit words (the high one 0
+    without 64-bit mode, where the seed is taken modulo 2**32); ``jax.random.PRNGKey`` makes
+    it with a compiled program, one more to trace and load in every process. Another PRNG
+    implementation or a seed that is not an integer goes to ``jax.random.PRNGKey``."""
+    if (jax.config.jax_default_prng_impl != "threefry2x32" or isinstance(seed, bool)
+            or not isinstance(seed, (int, np.integer))):
+        return jax.random.PRNGKey(seed)
+    s = int(seed)
+    high = (s >> 32) & 0xFFFFFFFF if jax.config.jax_enable_x64 else 0
+    return jax.device_put(np.array([high, s & 0xFFFFFFFF], np.uint32))
 
 
 def _key(value) -> jax.Array:
@@ -148,7 +165,7 @@ def scenario(name: str = "nominal", *, plan: OctagonPlan = OctagonPlan(), seed: 
             f"scenario: unknown field(s) {sorted(unknown)}; allowed {Scenario._fields}")
     fields = {**table[name], **overrides}
     if seed is not None:
-        fields["noise_key"] = jax.random.PRNGKey(seed)
+        fields["noise_key"] = prng_key(seed)
     return check_scenario(Scenario(**_base(**fields)), batch_shape=())
 
 

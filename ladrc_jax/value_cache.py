@@ -152,7 +152,8 @@ def _load(path: Path, kind):
         with np.load(path, allow_pickle=False) as z:
             if sorted(z.files) != sorted(kind._fields):
                 return None
-            return kind(*(jnp.asarray(z[f]) for f in kind._fields))
+            # transferred as they are (jnp.asarray would compile a copy per array)
+            return kind(*(jax.device_put(z[f]) for f in kind._fields))
     except (OSError, ValueError, KeyError):
         return None
 

@@ -158,3 +158,36 @@ def test_base_positive_definite_check_matches_eigenvalues():
         except ValueError:
             ok = False
         assert ok == pd, base
+
+
+def test_device_array_is_jnp_asarray_without_a_program():
+    """Host values are converted on the host and transferred: the bits, dtype and shape of
+    ``jnp.asarray`` (and ``jnp.broadcast_to``), and no program compiled; JAX arrays of the
+    dtype come back as they are, others and tracers go through jnp."""
+    import jax.numpy as jnp
+    from helpers import compilations
+
+    from ladrc_jax.params import device_array
+
+    rng = np.random.default_rng(3)
+    # shapes no other test converts, so that jnp.asarray would compile here
+    cases = [(rng.normal(size=(7, 3)) * 1e30, np.float32, None), (0.1, np.float64, None),
+             (rng.normal(size=(5, 1)), np.float64, (5, 4)), (2.5, np.float32, (3,)),
+             ([1, 2, 3], np.int32, None)]
+    for value, dtype, shape in cases:
+        with compilations() as seen:
+            got = device_array(value, dtype, shape)
+        assert seen == [], (value, dtype, seen)
+        want = jnp.asarray(value, dtype)
+        want = want if shape is None else jnp.broadcast_to(want, shape)
+        assert isinstance(got, jax.Array) and got.dtype == want.dtype and not got.weak_type
+        assert got.shape == want.shape and np.asarray(got).tobytes() == np.asarray(want).tobytes()
+    x = jnp.arange(3.0)
+    assert device_array(x, x.dtype) is x
+    assert device_array(x, np.float32).dtype == np.float32
+    traced = jax.jit(lambda v: device_array(v, np.float32, (2, 3)))(jnp.arange(3.0))
+    np.testing.assert_array_equal(traced, np.broadcast_to(np.arange(3.0, dtype=np.float32),
+                                                          (2, 3)))
+    for dtype in (np.float32, np.float64):  # tracers in a tuple
+        pair = jax.jit(lambda a, b, d=dtype: device_array((a, b), d))(1.0, 2.0)
+        assert pair.shape == (2,) and pair.dtype == dtype

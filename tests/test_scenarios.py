@@ -135,3 +135,24 @@ def test_pulses_fall_where_the_reference_is_at_the_vertices_and_mid_edges(start_
         np.testing.assert_allclose(x[k], want, atol=1e-12)
     np.testing.assert_allclose(xd[np.rint(plan.corner_times() / 5e-3).astype(int)], 0.0,
                                atol=1e-12)
+
+
+@pytest.mark.parametrize("x64", [True, False])
+def test_the_host_key_is_jax_random_prngkey(x64):
+    """``prng_key`` gives ``jax.random.PRNGKey``'s key, with and without 64-bit mode (where
+    a seed past 32 bits, or a negative one, has its high word), and compiles nothing."""
+    from helpers import compilations
+
+    seeds = [0, 1, 7, 2**31 - 1, 2**31, 2**32 - 1, 2**32 + 5, -1, -5, 12345678901,
+             np.int64(9), np.uint32(4)]
+    with jax.enable_x64(x64):
+        for seed in seeds:
+            with compilations() as seen:
+                got = sc.prng_key(seed)
+            assert seen == []
+            want = jax.random.PRNGKey(seed)
+            assert got.dtype == want.dtype == jnp.uint32 and got.shape == (2,)
+            np.testing.assert_array_equal(got, want, err_msg=f"seed {seed!r}")
+    np.testing.assert_array_equal(lj.scenario("noisy", seed=11).noise_key,
+                                  jax.random.PRNGKey(11))
+    np.testing.assert_array_equal(lj.scenario("nominal").noise_key, jax.random.PRNGKey(0))

@@ -52,6 +52,18 @@ def test_second_call_reads_the_file_bit_identical(values_dir):
     assert len(calls) == 2 and len(list(values_dir.glob("t-*.npz"))) == 2
 
 
+def test_reading_back_compiles_nothing(values_dir):
+    """The arrays read back are transferred as they are: no program per array (shapes no
+    other test reads, so that a conversion by jnp.asarray would compile here)."""
+    from helpers import compilations
+
+    build, _ = _counting(Pair(jnp.full((11, 3), 0.5), jnp.arange(13, dtype=jnp.int32)))
+    vc.cached("t", ("read",), build, Pair)
+    with compilations() as seen:
+        again = vc.cached("t", ("read",), build, Pair)
+    assert seen == [] and again.a.shape == (11, 3) and again.b.dtype == jnp.int32
+
+
 def test_a_damaged_file_is_rebuilt_and_replaced(values_dir):
     build, calls = _counting(Pair(jnp.ones(2), jnp.ones(2)))
     vc.cached("t", (3,), build, Pair)

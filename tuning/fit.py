@@ -571,7 +571,8 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
     k, dtype = theta0.shape[0], theta0.dtype
     w = jax.tree_util.tree_map(lambda x: np.asarray(x, dtype), weights_batched)
     fingerprint = run_fingerprint(objective, param, k, meta)
-    opt_template = jax.vmap(optimizer.init)(theta0)
+    # one program (op by op, each of the state's fields would be a program of its own)
+    opt_template = jax.jit(jax.vmap(optimizer.init))(theta0)
     saved = None
     if checkpoint is not None:
         remove_stale_temporaries(checkpoint)

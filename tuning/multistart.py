@@ -145,10 +145,11 @@ def finite_starts(objective, param, thetas, weights, optimizer, mode, limit):
     th = np.array(thetas, float)
     moved = np.zeros(len(th), bool)
     dtype = jnp.result_type(float)
-    for i in range(_HALVINGS):
-        t = jnp.asarray(th, dtype)
-        z = jnp.zeros(len(th), dtype)
-        args = (t, z, jnp.zeros_like(t), z, jax.vmap(optimizer.init)(t), z, weights)
+    init = jax.jit(jax.vmap(optimizer.init))
+    for i in range(_HALVINGS):  # the arguments on the host: no program per operation
+        t = np.asarray(th, dtype)
+        z = np.zeros(len(th), dtype)
+        args = (t, z, np.zeros_like(t), z, init(t), z, weights)
         if i == 0 and hasattr(step, "prefetch"):  # its programs loaded side by side
             step.prefetch(*args)
         out = step(*args)

@@ -58,7 +58,7 @@ import numpy as np
 
 import ladrc_jax as lj
 from ladrc_jax.errors import InputError, InputTypeError
-from ladrc_jax.params import check_range
+from ladrc_jax.params import check_range, device_array
 from ladrc_jax.program_args import arguments, values
 from tuning.cache import memoised_program
 
@@ -159,11 +159,11 @@ def parse_spec(spec: str) -> tuple[str, float | None]:
 def realistic(s: lj.Scenario, noise_std: float = DEFAULT_NOISE_STD,
               u_max=DEFAULT_U_MAX) -> lj.Scenario:
     """Add the objective's noise and smooth torque limit to a scenario that has none."""
-    over = {"smooth_sat": jnp.asarray(1.0, s.smooth_sat.dtype)}
+    over = {"smooth_sat": device_array(1.0, s.smooth_sat.dtype)}
     if not np.any(np.asarray(s.noise_std) > 0):
-        over["noise_std"] = jnp.broadcast_to(jnp.asarray(noise_std, s.noise_std.dtype), (2,))
+        over["noise_std"] = device_array(noise_std, s.noise_std.dtype, (2,))
     if not np.any(np.isfinite(np.asarray(s.u_max))):
-        over["u_max"] = jnp.broadcast_to(jnp.asarray(u_max, s.u_max.dtype), (2,))
+        over["u_max"] = device_array(u_max, s.u_max.dtype, (2,))
     return lj.check_scenario(s._replace(**over))
 
 
