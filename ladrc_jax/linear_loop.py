@@ -50,7 +50,7 @@ import numpy as np
 from ladrc_jax.dynamics import input_gains
 from ladrc_jax.errors import InputError
 from ladrc_jax.observer import ESO_METHODS, continuous_eso, discrete_eso
-from ladrc_jax.params import LADRCGains
+from ladrc_jax.params import LADRCGains, device_array, is_concrete
 
 __all__ = [
     "PLANTS",
@@ -212,7 +212,9 @@ def stability_radius(gains: LADRCGains, arm, dt, eso="zoh", theta2=OCTAGON_THETA
     jitted (``eso`` and ``plant`` static).
     """
     _check_eso(eso, plant)
-    th2 = jnp.atleast_1d(jnp.asarray(theta2, jnp.result_type(float)))
+    dtype = jnp.result_type(float)  # a concrete theta2 on the host: no program of its own
+    th2 = (device_array(np.atleast_1d(theta2), dtype) if is_concrete(theta2)
+           else jnp.atleast_1d(jnp.asarray(theta2, dtype)))
     return _stability_radius(gains, arm, dt, th2, eso=eso, plant=plant)
 
 

@@ -197,3 +197,29 @@ def test_eigenvalues_are_computed_one_matrix_at_a_time_under_vmap():
     d_ref = jax.jvp(lambda s: jnp.sum(jnp.abs(jnp.linalg.eigvals(A * s))), (s,),
                     (jnp.ones(()),))[1]
     np.testing.assert_allclose(d, d_ref, rtol=1e-10)
+
+
+def test_concrete_samples_and_arms_make_no_program_of_their_own():
+    """``stability_radius`` of host samples compiles its own program only (the samples are
+    converted on the host), and ``StabilityLimit.radius`` of concrete gains takes the
+    maximum over its arms on the host; both give what the jnp forms give."""
+    from helpers import compilations
+
+    from tuning.parameterization import StabilityLimit
+
+    lad, _ = lj.paper_gains("simulation")
+    theta2 = np.linspace(-3.0, 3.0, 13)  # a sample count no other test uses
+    with compilations() as seen:
+        r = ll.stability_radius(lad, BARE, 1e-3, "zoh", theta2=theta2)
+    assert seen == ["jit(_stability_radius)"], seen
+    traced = jax.jit(lambda t: ll.stability_radius(lad, BARE, 1e-3, "zoh", theta2=t))(theta2)
+    np.testing.assert_allclose(r, traced, rtol=1e-12)  # (jit rounds in its last digits)
+    limit = StabilityLimit((BARE, lj.ArmParams(), BARE._replace(m2=1.3)), 1e-3, "zoh")
+    gains = lj.as_arrays(lad)
+    limit.radius(gains)  # its per-arm programs compiled
+    with compilations() as seen:
+        host = limit.radius(gains)
+    assert seen == [] and host.shape == (2,)
+    rs = [ll.stability_radius(gains, a, 1e-3, "zoh") for a in limit.arms]
+    np.testing.assert_array_equal(host, np.max(np.stack(rs), axis=0))
+    np.testing.assert_allclose(host, jax.jit(limit.radius)(gains), rtol=1e-12)

@@ -35,6 +35,7 @@ import numpy as np
 
 import ladrc_jax as lj
 from ladrc_jax.errors import InputError, InputTypeError
+from ladrc_jax.params import is_concrete
 from ladrc_jax.program_args import arguments, values
 
 CONTROLLERS = ("ladrc", "pid")
@@ -340,6 +341,8 @@ class StabilityLimit:
 
         rs = [theory.stability_radius(gains, a, self.dt, self.eso, plant=self.plant)
               for a in values(self.arm_args)]
+        if is_concrete(rs):  # on the host: two operations would be two programs
+            return jax.device_put(np.max(np.stack([np.asarray(r) for r in rs]), axis=0))
         return jnp.max(jnp.stack(rs), axis=0)
 
     def report(self, gains) -> StabilityReport:

@@ -127,11 +127,12 @@ def tune(
     ``starts`` > 1 (its rollout count per start), with ``default_optimizer(lr, patience)``.
     ``kw``: checkpoint, checkpoint_every, resume, callback, meta, stage. Returns
     (``History`` of the (best) start, ``MultiStart`` or None)."""
-    import jax.numpy as jnp
+    import jax
 
     from tuning.fit import default_optimizer, fit
 
-    gains = type(start.gains)(*(jnp.asarray(f) for f in start.gains))
+    # transferred as they are (jnp.asarray would compile a copy of each host array)
+    gains = type(start.gains)(*(jax.device_put(f) for f in start.gains))
     opt = default_optimizer(lr, patience=patience)
     if starts == 1:
         return fit(
