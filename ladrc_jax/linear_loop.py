@@ -212,9 +212,11 @@ def stability_radius(gains: LADRCGains, arm, dt, eso="zoh", theta2=OCTAGON_THETA
     jitted (``eso`` and ``plant`` static).
     """
     _check_eso(eso, plant)
-    dtype = jnp.result_type(float)  # a concrete theta2 on the host: no program of its own
-    th2 = (device_array(np.atleast_1d(theta2), dtype) if is_concrete(theta2)
-           else jnp.atleast_1d(jnp.asarray(theta2, dtype)))
+    dtype = jnp.result_type(float)
+    if isinstance(theta2, jax.Array) or not is_concrete(theta2):
+        th2 = jnp.atleast_1d(jnp.asarray(theta2, dtype))
+    else:  # samples from the host, converted there: no program of their own
+        th2 = device_array(np.atleast_1d(theta2), dtype)
     return _stability_radius(gains, arm, dt, th2, eso=eso, plant=plant)
 
 

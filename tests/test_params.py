@@ -171,7 +171,8 @@ def test_device_array_is_jnp_asarray_without_a_program():
 
     rng = np.random.default_rng(3)
     # shapes no other test converts, so that jnp.asarray would compile here
-    cases = [(rng.normal(size=(7, 3)) * 1e30, np.float32, None), (0.1, np.float64, None),
+    wide = rng.normal(size=(7, 3)) * 10.0 ** rng.integers(-45, 38, (7, 3))  # subnormals too
+    cases = [(wide, np.float32, None), (0.1, np.float64, None),
              (rng.normal(size=(5, 1)), np.float64, (5, 4)), (2.5, np.float32, (3,)),
              ([1, 2, 3], np.int32, None)]
     for value, dtype, shape in cases:
