@@ -291,3 +291,25 @@ def test_the_plateau_rule_settles_adam_where_a_constant_step_keeps_circling():
                 mode="reverse", rollouts_per_grad=1.0, freeze=("wo", "b0"))
         errors[patience] = np.max(np.abs(np.log(h.final_gains.wc / target)))
     assert errors[5] < 0.25 * errors[None]  # measured 0.09
+
+
+def test_the_batched_initial_state_is_one_program_per_optimiser():
+    """The multi-start check and the run get the same jitted ``init`` for one optimiser (so
+    the second traces nothing), equal to the vmapped ``init``; an optimiser that cannot be
+    hashed gets a program of its own."""
+    from tuning.fit import batched_init, default_optimizer
+
+    opt = default_optimizer(0.05)
+    assert batched_init(opt) is batched_init(opt)
+    theta = np.arange(6.0).reshape(2, 3)
+    for a, b in zip(jax.tree_util.tree_leaves(batched_init(opt)(theta)),
+                    jax.tree_util.tree_leaves(jax.vmap(opt.init)(theta)), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+    class Unhashable(optax.GradientTransformation):
+        __hash__ = None
+
+    odd = Unhashable(*optax.adam(0.1))
+    for a, b in zip(jax.tree_util.tree_leaves(batched_init(odd)(theta)),
+                    jax.tree_util.tree_leaves(jax.vmap(odd.init)(theta)), strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -571,8 +571,7 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
     k, dtype = theta0.shape[0], theta0.dtype
     w = jax.tree_util.tree_map(lambda x: np.asarray(x, dtype), weights_batched)
     fingerprint = run_fingerprint(objective, param, k, meta)
-    # one program (op by op, each of the state's fields would be a program of its own)
-    opt_template = jax.jit(jax.vmap(optimizer.init))(theta0)
+    opt_template = batched_init(optimizer)(theta0)
     saved = None
     if checkpoint is not None:
         remove_stale_temporaries(checkpoint)
@@ -644,6 +643,21 @@ def run_members(objective: Objective, param: Parameterization, theta0, weights_b
         save_state(checkpoint, st, fingerprint, mode, rollouts_per_grad, stop_reason)
     recs = {key: np.stack(st.rec[key]) for key in REC_KEYS}
     return recs, mode, rollouts_per_grad, stop_reason
+
+
+def batched_init(optimizer) -> Callable:
+    """``optimizer.init`` of every member (the leading axis of theta) as one jitted program
+    (op by op, each field of the state would be a program of its own), kept per optimiser
+    for the process: the multi-start check of the starts and the run share it."""
+    try:
+        return _batched_init(optimizer)
+    except TypeError:  # an optimiser that cannot be hashed: a program of its own
+        return jax.jit(jax.vmap(optimizer.init))
+
+
+@lru_cache(maxsize=16)
+def _batched_init(optimizer) -> Callable:
+    return jax.jit(jax.vmap(optimizer.init))
 
 
 def _pick(ok, new, old):

@@ -139,13 +139,13 @@ def finite_starts(objective, param, thetas, weights, optimizer, mode, limit):
     ``tuning.fit`` (a zero step), the program the run then uses. Returns (theta, moved,
     evaluation): the step's output at the returned theta, which the run starts from, or None
     when the halvings ran out before every start was finite."""
-    from tuning.fit import compile_step
+    from tuning.fit import batched_init, compile_step
 
     step = compile_step(objective, param, mode, limit, optimizer, row_shards(len(thetas)))
     th = np.array(thetas, float)
     moved = np.zeros(len(th), bool)
     dtype = jnp.result_type(float)
-    init = jax.jit(jax.vmap(optimizer.init))
+    init = batched_init(optimizer)
     for i in range(_HALVINGS):  # the arguments on the host: no program per operation
         t = np.asarray(th, dtype)
         z = np.zeros(len(th), dtype)
